@@ -187,10 +187,18 @@ def _eval(args: argparse.Namespace) -> int:
         print("stabplat eval: error: give --scenario NAME or --all", file=sys.stderr)
         return 2
     seeds = args.seeds if args.seeds is not None else [args.seed]
+    try:
+        ours, peers = _split_methods(args.methods)
+    except ValueError as exc:
+        print(f"stabplat eval: error: {exc}", file=sys.stderr)
+        return 2
+    wanted = set(ours) | set(peers)
     results: list[EvalResult] = []
     if args.results and args.resume:
         results = _load_results(args.results)
-    done = {(r.scenario, r.seed, r.duration_s) for r in results}
+    # a stored run counts as done when it holds every method asked for
+    done = {(r.scenario, r.seed, r.duration_s) for r in results
+            if wanted <= {s.method for s in r.scores}}
     if args.report_only:
         if not args.results:
             print("stabplat eval: error: --report-only needs --results", file=sys.stderr)
@@ -203,11 +211,11 @@ def _eval(args: argparse.Namespace) -> int:
                 continue
             try:
                 res = evaluate(scenario, seed, args.duration, rate_hz=args.rate,
-                               progress=args.progress)
+                               methods=ours, peers=peers, progress=args.progress)
             except ValueError as exc:  # ScenarioError is a ValueError
                 print(f"stabplat eval: error: {exc}", file=sys.stderr)
                 return 2
-            results.append(res)
+            results = _merge(results, res)
             if args.results:
                 with open(args.results, "a", encoding="utf-8") as fh:
                     fh.write(json.dumps(res.to_dict()) + "\n")
@@ -245,9 +253,52 @@ def _load_results(path: str) -> list[Any]:
             for s in d["scores"]
         ]
         out.append(EvalResult(d["scenario"], d["seed"], d["duration_s"], d["rate_hz"], scores))
-    # two writers may finish the same run: keep one of each (the last)
-    unique = {(r.scenario, r.seed, r.duration_s, r.rate_hz): r for r in out}
-    return list(unique.values())
+    # One run may be stored in several lines (``--methods`` runs some methods at a time, two
+    # writers may finish the same run): merge them per method, the last line winning.
+    merged: dict[tuple[str, int, float, float], dict[str, Any]] = {}
+    for r in out:
+        by_method = merged.setdefault((r.scenario, r.seed, r.duration_s, r.rate_hz), {})
+        for s in r.scores:
+            by_method[s.method] = s
+    return [EvalResult(*key, scores=list(by_method.values()))
+            for key, by_method in merged.items()]
+
+
+def _split_methods(spec: str | None) -> tuple[list[str], list[str]]:
+    """``--methods a,b,c`` as (our methods, peers); ``None`` is all of ours and every installed
+    peer. Unknown names and peers that are not installed are errors that name them."""
+    from .api import METHODS
+    from .peers import PEERS, available_peers
+
+    if spec is None:
+        return list(METHODS), list(available_peers())
+    names = [x.strip() for x in spec.split(",") if x.strip()]
+    unknown = [n for n in names if n not in METHODS and n not in PEERS]
+    if unknown or not names:
+        raise ValueError(f"unknown method(s) {', '.join(unknown) or '(none given)'}; choose "
+                         f"from {', '.join((*METHODS, *PEERS))}")
+    missing = [n for n in names if n in PEERS and n not in available_peers()]
+    if missing:
+        raise ValueError(f"peer(s) {', '.join(missing)} not installed (pip install '.[compare]')")
+    return [n for n in names if n in METHODS], [n for n in names if n in PEERS]
+
+
+def _merge(results: list[Any], new: Any) -> list[Any]:
+    """``results`` with ``new``'s scores merged into the run with the same key (or appended)."""
+    from .evaluation import EvalResult
+
+    key = (new.scenario, new.seed, new.duration_s, new.rate_hz)
+    out: list[Any] = []
+    hit = False
+    for r in results:
+        if (r.scenario, r.seed, r.duration_s, r.rate_hz) == key:
+            by_method = {s.method: s for s in r.scores}
+            by_method.update({s.method: s for s in new.scores})
+            out.append(EvalResult(*key, scores=list(by_method.values())))
+            hit = True
+        else:
+            out.append(r)
+    return out if hit else [*out, new]
 
 
 def _markdown(results: list[Any], args: argparse.Namespace) -> str:
@@ -377,5 +428,8 @@ def register(subparsers: Any) -> None:
     e.add_argument("--resume", action="store_true", help="skip runs already in --results")
     e.add_argument("--report-only", action="store_true",
                    help="simulate nothing: render --markdown from the runs in --results")
+    e.add_argument("--methods", default=None, metavar="A,B",
+                   help="only these methods and peers (default: all; runs stored with "
+                        "--results merge per method)")
     e.add_argument("--progress", action="store_true")
     e.set_defaults(func=_eval)

@@ -196,8 +196,12 @@ def aggregate(results: Iterable[EvalResult]) -> dict[str, dict[str, float]]:
     for r in results:
         for s in r.scores:
             acc.setdefault(s.method, []).append(s)
+    # ours first in METHODS order, then the peers as stored: one table order however the runs
+    # were split across --methods invocations
+    order = [m for m in METHODS if m in acc] + [m for m in acc if m not in METHODS]
     out: dict[str, dict[str, float]] = {}
-    for method, scores in acc.items():
+    for method in order:
+        scores = acc[method]
         row: dict[str, float] = {}
         for _, key in _COLUMNS:
             vals = np.array([getattr(s, key) for s in scores])

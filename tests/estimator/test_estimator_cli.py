@@ -92,3 +92,30 @@ def test_eval_json_and_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert methods[:3] == ["stabplat", "paper", "gyro"] and "vqf" in methods
     assert main(["eval", "--scenario", "nowhere", "--duration", "1"]) == 2
     assert "unknown scenario" in capsys.readouterr().err
+
+
+def test_eval_methods_merge_per_method_in_results(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Runs split over ``--methods`` merge into one table row set; resume skips only what is
+    stored for every method asked for; unknown names are refused by name."""
+    import json
+
+    res = tmp_path / "runs.jsonl"
+    common = ["eval", "--scenario", "static", "--duration", "2", "--rate", "500",
+              "--results", str(res), "--resume", "--json"]
+    assert main([*common, "--methods", "vqf"]) == 0
+    assert main([*common, "--methods", "gyro,paper"]) == 0
+    capsys.readouterr()
+    assert main([*common, "--methods", "paper,vqf"]) == 0  # both stored: nothing runs
+    assert capsys.readouterr().out == ""
+    assert len(res.read_text().splitlines()) == 2
+    md = tmp_path / "acc.md"
+    assert main(["eval", "--report-only", "--markdown", "--results", str(res),
+                 "--output", str(md)]) == 0
+    rows = [ln.split("|")[1].strip() for ln in md.read_text().splitlines()
+            if ln.startswith("| ") and not ln.startswith(("| method", "| ---"))]
+    assert rows == ["paper", "gyro", "vqf"]  # ours first, in METHODS order
+    assert main([*common, "--methods", "gyro,kalmanish"]) == 2
+    assert "kalmanish" in capsys.readouterr().err
+    del json
