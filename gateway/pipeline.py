@@ -24,7 +24,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -120,38 +120,43 @@ class RawListener(Protocol):
         ...
 
 
-class QueuedListener:
-    """A consumer with its own thread and a bounded queue; when full, the oldest batch drops.
+_Item = TypeVar("_Item")
 
-    ``handle`` runs on the listener's thread. ``dropped`` counts batches discarded unseen.
-    ``accept`` (optional) is asked on the reader's thread; a batch it refuses is not queued
-    (so a consumer that wants one batch in ten costs no thread wake-up for the other nine).
+
+class QueuedListener(Generic[_Item]):
+    """A consumer with its own thread and a bounded queue; when full, the oldest item drops.
+
+    Items are batches when it is a pipeline listener, or whatever its owner submits (the Zenoh
+    bridge queues ``(key, batch)`` jobs). ``handle`` runs on the listener's thread.
+    ``dropped`` counts items discarded unseen. ``accept`` (optional) is asked on the
+    submitting thread; an item it refuses is not queued (so a consumer that wants one batch in
+    ten costs no thread wake-up for the other nine).
     """
 
     def __init__(
         self,
         name: str,
-        handle: Callable[[Batch], None],
+        handle: Callable[[_Item], None],
         maxsize: int = 512,
-        accept: Callable[[Batch], bool] | None = None,
+        accept: Callable[[_Item], bool] | None = None,
     ) -> None:
         self.name = name
         self._handle = handle
         self._accept = accept
-        self._queue: queue.Queue[Batch | None] = queue.Queue(maxsize=maxsize)
+        self._queue: queue.Queue[_Item | None] = queue.Queue(maxsize=maxsize)
         self.submitted = 0
         self.handled = 0
         self.dropped = 0
         self.errors = 0
         self._thread: threading.Thread | None = None
 
-    def submit(self, batch: Batch) -> None:
-        if self._accept is not None and not self._accept(batch):
+    def submit(self, item: _Item) -> None:
+        if self._accept is not None and not self._accept(item):
             return
         self.submitted += 1
         while True:
             try:
-                self._queue.put_nowait(batch)
+                self._queue.put_nowait(item)
                 return
             except queue.Full:
                 with contextlib.suppress(queue.Empty):
@@ -187,16 +192,16 @@ class QueuedListener:
 
     def _run(self) -> None:
         while True:
-            batch = self._queue.get()
-            if batch is None:
+            item = self._queue.get()
+            if item is None:
                 return
             try:
-                self._handle(batch)
+                self._handle(item)
                 self.handled += 1
             except Exception:  # a consumer's bug must not stop the others
                 self.errors += 1
                 if self.errors <= 5:
-                    log.exception("listener %s failed on a batch", self.name)
+                    log.exception("listener %s failed on an item", self.name)
 
     def __repr__(self) -> str:
         return f"QueuedListener(name={self.name!r}, **{self.counters()})"

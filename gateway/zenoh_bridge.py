@@ -10,6 +10,13 @@ health, stats) uses DROP, since a stale sample is worth nothing and a slow subsc
 never stall the pipeline; command results use BLOCK, since losing one would leave a client
 waiting. Remote publishers of ``cmd/setpoint`` should use BLOCK for the same reason.
 
+Threads: ``imu`` is put on the pipeline's reader thread as each read is decoded (vectorised
+encoding, DROP congestion control: a put never waits for a subscriber), so a sample reaches
+the network without a thread hand-off. Everything that builds a JSON model (attitude, drift,
+servo) is only *decided* there (rate limits) and queued as ``(key, batch)`` to the bridge's
+publishing thread, which wakes only for what is due (about 150 times a second by default, not
+for every 2 ms frame). Health and stats have a timer thread of their own.
+
 Zenoh callbacks run on Zenoh's threads; they call the gateway's thread-safe domain methods and
 never touch asyncio. The session is a context manager and is always closed (an open session
 with a Python callback hangs the interpreter at exit).
@@ -107,8 +114,9 @@ class ZenohBridge:
         self._session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._declared: list[Any] = []
-        self.listener = QueuedListener(
-            "zenoh", self._publish_batch, maxsize=gateway.settings.publish.queue_size
+        self.name = "zenoh"  # the pipeline listener protocol: submit() below
+        self.listener: QueuedListener[tuple[str, Batch]] = QueuedListener(
+            "zenoh", self._publish_job, maxsize=gateway.settings.publish.queue_size
         )
         self.published: dict[str, int] = dict.fromkeys(KEYS, 0)
         self.put_errors: dict[str, int] = dict.fromkeys(KEYS, 0)
@@ -133,7 +141,7 @@ class ZenohBridge:
             self._session.close()
             raise
         self.listener.start()
-        self.gateway.pipeline.add_listener(self.listener)
+        self.gateway.pipeline.add_listener(self)
         self._periodic = threading.Thread(
             target=self._run_periodic, name="stabplat-zenoh-health", daemon=True
         )
@@ -199,31 +207,45 @@ class ZenohBridge:
         if model is not None:
             self._put(key, model.model_dump_json())
 
-    def _publish_batch(self, batch: Batch) -> None:
-        gw = self.gateway
+    def submit(self, batch: Batch) -> None:
+        """The pipeline's listener hook, on the reader thread: never blocks."""
         now = time.monotonic()
         if batch.estimate is not None:  # an estimated block: its samples went out already
             if self._attitude_every.due(now):
-                self._put_model("attitude", gw.attitude(batch))
+                self.listener.submit(("attitude", batch))
             if self._drift_every.due(now):
-                self._put_model("drift", gw.drift(batch))
+                self.listener.submit(("drift", batch))
             return
-        if gw.settings.publish.imu:
-            clock = gw.clock_info(batch)
-            self._put(
-                "imu",
-                encode_imu(
-                    batch.index,
-                    batch.t_board_s,
-                    batch.gyro,
-                    batch.acc,
-                    batch.gimbal,
-                    clock.offset_s,
-                    clock.drift_ppm,
-                    batch.arrival_mono + (time.time() - time.monotonic()),
-                ),
-            )
+        if self.gateway.settings.publish.imu:
+            self._put_imu(batch)
         if self._servo_every.due(now):
+            self.listener.submit(("servo", batch))
+
+    def _put_imu(self, batch: Batch) -> None:
+        clock = batch.clock
+        wall = time.time() - time.monotonic()  # monotonic -> wall, now (as clock_info)
+        self._put(
+            "imu",
+            encode_imu(
+                batch.index,
+                batch.t_board_s,
+                batch.gyro,
+                batch.acc,
+                batch.gimbal,
+                clock.offset_s + wall,  # the tick map in wall-clock seconds (clock_info)
+                clock.drift_ppm,
+                batch.arrival_mono + wall,
+            ),
+        )
+
+    def _publish_job(self, job: tuple[str, Batch]) -> None:
+        key, batch = job
+        gw = self.gateway
+        if key == "attitude":
+            self._put_model("attitude", gw.attitude(batch))
+        elif key == "drift":
+            self._put_model("drift", gw.drift(batch))
+        else:
             self._put_model("servo", gw.servo(batch))
 
     def _run_periodic(self) -> None:

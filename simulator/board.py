@@ -186,6 +186,11 @@ class Board:
         return self.engine.rate_hz
 
     @property
+    def samples_to_next_frame(self) -> int:
+        """Samples still to take before the next telemetry frame is full (1..batch)."""
+        return self.batch - len(self._fifo)
+
+    @property
     def ticks(self) -> int:
         """Board ticks (u32, wrapping) of the next sample."""
         return (self._tick0 + self.engine.sample_index * self._ticks_per_sample) & 0xFFFFFFFF
@@ -354,9 +359,9 @@ class Board:
         if axis is not None:
             self.engine.ctl[_AXIS_ROWS[axis[0]], axis[1]] = value
         elif param == Param.SAMPLE_RATE_HZ:
-            self._change_rate(value)
+            self._change_rate(value, follow_up)
         elif param == Param.BATCH_SIZE:
-            self._flush_partial_batch()
+            self._flush_partial_batch(follow_up)
             self.batch = int(value)
         elif param == Param.STATUS_RATE_HZ:
             self.status_rate_hz = int(value)
@@ -385,10 +390,10 @@ class Board:
         self.engine.drift_correction[:] = drift
         return NackReason.OK
 
-    def _change_rate(self, rate_hz: float) -> None:
+    def _change_rate(self, rate_hz: float, follow_up: list[Any]) -> None:
         """A new sample period (DISARMED only): the same unit and physical state continue at
         the new rate; ticks keep counting."""
-        self._flush_partial_batch()
+        self._flush_partial_batch(follow_up)
         old = self.engine
         period = round(raw.BOARD_TICK_HZ / rate_hz)
         new = Engine(self._params, self.seed, raw.BOARD_TICK_HZ / period)
@@ -406,9 +411,11 @@ class Board:
         self.engine = new
         self._next_status = self.samples
 
-    def _flush_partial_batch(self) -> None:
+    def _flush_partial_batch(self, follow_up: list[Any]) -> None:
+        """The samples taken so far as a short frame, sent after the command's ack (the
+        ack comes before everything a command causes)."""
         if len(self._fifo):
-            self._emit(self._fifo, self._fifo_flags)
+            follow_up.append(self._frame(self._fifo, self._fifo_flags))
             self._fifo = self._fifo[:0]
             self._fifo_flags = self._fifo_flags[:0]
 
@@ -485,12 +492,12 @@ class Board:
             bits |= 1 << 10
         return bits
 
-    def _emit(self, samples: npt.NDArray[np.void], flags: npt.NDArray[np.uint16]) -> None:
-        """Encode samples (any count <= batch) as one telemetry frame."""
+    def _frame(self, samples: npt.NDArray[np.void], flags: npt.NDArray[np.uint16]) -> Telemetry:
+        """Samples (any count <= batch) as one telemetry message, status words filled in."""
         limit = (flags & k.FLAG_ANGLE_LIMIT).any()
         bits = self._batch_bits() | (k.FLAG_ANGLE_LIMIT if limit else 0)
         samples["status"] = (flags & 0x000F) | bits
-        self._send(Telemetry(samples))
+        return Telemetry(samples)
 
     def _deadline(self) -> int | None:
         """Board sample index of the next internal event (heartbeat timeout, ttl)."""
@@ -558,7 +565,7 @@ class Board:
         flags = np.concatenate([self._fifo_flags, blk.flags]) if len(self._fifo) else blk.flags
         full = len(samples) // self.batch * self.batch
         for i in range(0, full, self.batch):
-            self._emit(samples[i : i + self.batch].copy(), flags[i : i + self.batch])
+            self._send(self._frame(samples[i : i + self.batch].copy(), flags[i : i + self.batch]))
         self._fifo = samples[full:].copy()
         self._fifo_flags = flags[full:].copy()
 

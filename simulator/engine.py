@@ -28,6 +28,7 @@ __all__ = ["EARTH_RATE_RAD_S", "GRAVITY_M_S2", "Block", "Engine", "MODE_CODES"]
 EARTH_RATE_RAD_S = 7.292115e-5
 GRAVITY_M_S2 = raw.STANDARD_GRAVITY_M_S2
 _DEG = math.pi / 180.0
+MOTION_LOOKAHEAD = 250  # samples of base motion evaluated ahead (50 ms at 5 kHz)
 
 MODE_CODES = {
     "disarmed": k.MODE_DISARMED,
@@ -114,6 +115,8 @@ class Engine:
         self.calibration = Calibration(lever_arm_m=params.lever_arm_m)
         self.sample_index = 0
         self.time_offset_s = 0.0
+        # (time base, first sample index, (q_b, w_b, acc)) evaluated ahead: _base_motion
+        self._motion: tuple[tuple[float, float], int, tuple[FloatArray, ...]] | None = None
 
         g = params.gyro
         a = params.acc
@@ -247,10 +250,30 @@ class Engine:
         self.sample_index += n
         return blk
 
+    def _base_motion(self, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Base attitude, rate and acceleration for the next n samples.
+
+        The base motion is closed-form in time and no command changes it, so it is evaluated
+        at least ``MOTION_LOOKAHEAD`` samples ahead and small blocks (the live board steps one
+        2 ms frame at a time) slice the stored rows: the vectorised motion costs about the
+        same for 10 samples as for 250. Each row is the same function of its own time either
+        way.
+        """
+        key = (self.time_offset_s, self.dt)
+        cached = self._motion
+        if cached is not None and cached[0] == key:
+            lo = self.sample_index - cached[1]
+            if lo >= 0 and lo + n <= len(cached[2][0]):
+                q_b, w_b, acc = cached[2]
+                return q_b[lo : lo + n], w_b[lo : lo + n], acc[lo : lo + n]
+        m = max(n, MOTION_LOOKAHEAD)
+        t = self.time_offset_s + (self.sample_index + np.arange(m, dtype=np.float64)) * self.dt
+        rows = tuple(np.ascontiguousarray(x) for x in self.motion.sample(t))
+        self._motion = (key, self.sample_index, rows)
+        return rows[0][:n], rows[1][:n], rows[2][:n]
+
     def _run(self, blk: Block, rnd: FloatArray) -> None:
-        n = len(blk.flags)
-        t = self.time_offset_s + (self.sample_index + np.arange(n, dtype=np.float64)) * self.dt
-        q_b, w_b, acc = self.motion.sample(t)
+        q_b, w_b, acc = self._base_motion(len(blk.flags))
         g, a = self.gyros, self.accs
         k.run_block(
             self.dt, np.ascontiguousarray(q_b), np.ascontiguousarray(w_b),

@@ -4,9 +4,12 @@
 with the board behind it: paced to real time by a background thread, or stepped on demand
 (`realtime=False`, for fast tests). `PtyServer` and `TcpServer` put the board behind a device
 that any serial program opens: a pty path for pyserial's `serial.Serial(path)`, a TCP port for
-`serial.serial_for_url("socket://127.0.0.1:PORT")`. Live pacing wakes every few milliseconds and
-steps the board by the samples the wall clock says are due, so the CPU cost is a few batches of
-vectorised work per wake-up, not a per-sample loop. No protocol logic lives here.
+`serial.serial_for_url("socket://127.0.0.1:PORT")`. Live pacing wakes when the wall clock
+completes the next telemetry frame (every 2 ms at 5 kHz with batches of 10, as the real board's
+UART sends them) and steps the board by the samples due, so a frame leaves as soon as its last
+sample is taken and the CPU cost is one vectorised batch per wake-up, not a per-sample loop.
+After a stall it catches up in one burst (at most ``_MAX_CATCH_UP_S``). No protocol logic
+lives here.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from simulator.errors import LinkClosedError, TransportError
 
 __all__ = ["InProcessLink", "PtyServer", "TcpServer"]
 
-_TICK_S = 0.01  # pacing period of the live loops
+_MAX_WAIT_S = 0.01  # longest sleep of a live loop (low sample rates: commands still answered)
+_WAKE_LATE_S = 20e-6  # wake this much after a frame's last sample, so the clock says it is due
 _MAX_BUFFER = 1 << 20  # bytes held for a reader that does not read (then the oldest go)
 _MAX_CATCH_UP_S = 0.5  # after a stall, skip rather than burst more than this
 
@@ -56,6 +60,13 @@ class _Paced:
                 return self.board.take_output()
             self._done += due
             return self.board.step(due)
+
+    def next_wake(self) -> float:
+        """time.monotonic() at which the next telemetry frame is complete (at most
+        ``_MAX_WAIT_S`` from now)."""
+        with self.lock:
+            due = self._t0 + (self._done + self.board.samples_to_next_frame) / self._rate
+        return min(due + _WAKE_LATE_S, time.monotonic() + _MAX_WAIT_S)
 
     def receive(self, data: bytes) -> bytes:
         with self.lock:
@@ -120,7 +131,7 @@ class InProcessLink(_Context):
     def _run(self) -> None:
         while not self._closed:
             self._push(self._paced.tick())
-            time.sleep(_TICK_S)
+            time.sleep(max(0.0, self._paced.next_wake() - time.monotonic()))
 
     def read(self, max_bytes: int, timeout: float) -> bytes:
         """Up to max_bytes of board output; waits up to timeout s for the first byte."""
@@ -238,9 +249,7 @@ class PtyServer(_Server):
                     self._write(self._paced.receive(data))
             if time.monotonic() >= next_tick:
                 self._write(self._paced.tick())
-                next_tick += _TICK_S
-                if next_tick < time.monotonic():
-                    next_tick = time.monotonic() + _TICK_S
+                next_tick = self._paced.next_wake()
 
     def close(self) -> None:
         super().close()
@@ -318,11 +327,8 @@ class TcpServer(_Server):
                 else:
                     self._drop_client()
             if time.monotonic() >= next_tick:
-                out = self._paced.tick()
-                self._send(out)
-                next_tick += _TICK_S
-                if next_tick < time.monotonic():
-                    next_tick = time.monotonic() + _TICK_S
+                self._send(self._paced.tick())
+                next_tick = self._paced.next_wake()
 
     def close(self) -> None:
         super().close()

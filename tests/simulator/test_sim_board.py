@@ -350,3 +350,13 @@ def test_bad_board_arguments_are_scenario_errors(kwargs: dict[str, object], mess
 
     with pytest.raises(ScenarioError, match=message):
         Board(**kwargs)  # type: ignore[arg-type]
+
+
+def test_stepping_frame_by_frame_gives_the_same_samples_as_one_long_step() -> None:
+    """The live board steps one 2 ms frame at a time and slices base motion evaluated ahead;
+    that must be a pure saving: the same bytes as stepping the whole span at once (ship:
+    every motion term is non-zero)."""
+    whole, framewise = Board("ship", seed=3), Board("ship", seed=3)
+    long = whole.step(1234)
+    parts = b"".join(framewise.step(n) for n in [10] * 100 + [7, 3, 1, 200, 23])
+    assert parts == long and len(long) > 0

@@ -95,3 +95,23 @@ def test_cli_serves_a_pty_until_interrupted() -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_pty_board_sends_each_frame_when_it_is_full() -> None:
+    """Paced like the real UART: at 5 kHz with batches of 10 a frame leaves every 2 ms, so a
+    reader that keeps up sees about one frame per read, and the newest sample in a frame is
+    at most a frame period old when it arrives (not five frames bunched every 10 ms)."""
+    with (
+        PtyServer(Board("static", seed=2)) as server,
+        serial.Serial(server.path, timeout=0.1) as port,
+    ):
+        dec = Decoder()
+        frames_per_read: list[int] = []
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            first = port.read(1)
+            data = first + port.read(port.in_waiting)
+            frames_per_read.append(sum(isinstance(m, Telemetry) for m in dec.feed(data)))
+        busy = sorted(n for n in frames_per_read if n)
+        assert len(busy) > 100  # ~500 frames in the second
+        assert busy[len(busy) // 2] == 1, busy  # the median read holds one frame
