@@ -51,6 +51,15 @@ class TickUnwrapper:
             prev = raw[0]
         else:
             prev = self._last
+            # The usual frame: its first step is forward and its ticks rise by less than half
+            # the range and never fall (no wrap, no restart inside), so every step is a plain
+            # difference: one shift does it all.
+            step0 = (int(raw[0]) - prev) % _WRAP
+            span = int(raw[-1]) - int(raw[0])
+            if step0 < _HALF and 0 <= span < _HALF and bool(np.all(raw[1:] >= raw[:-1])):
+                out = raw + (self._base + step0 - int(raw[0]))
+                self._last, self._base = int(raw[-1]), int(out[-1])
+                return out
         steps = np.diff(raw, prepend=prev) % _WRAP
         backwards = steps >= _HALF
         if np.any(backwards):

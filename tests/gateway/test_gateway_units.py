@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gateway.imu_codec import decode_imu, encode_imu
 from gateway.pipeline import QueuedListener
@@ -31,6 +33,34 @@ def test_a_board_restart_counts_and_stays_monotonic() -> None:
     u.unwrap(np.array([10_000_000, 10_000_200], dtype=np.uint32))
     out = u.unwrap(np.array([5, 205], dtype=np.uint32))
     assert u.resets == 1 and out[0] >= 10_000_200 and out[1] - out[0] == 200
+
+
+@given(
+    st.integers(0, 2**32 - 1),
+    st.lists(st.lists(st.integers(0, 2**32 - 1), min_size=1, max_size=12), min_size=1,
+             max_size=8),
+)
+@settings(max_examples=300, deadline=None)
+def test_unwrap_equals_the_per_sample_rule(start: int, frames: list[list[int]]) -> None:
+    """Whatever the frames (forward steps, wraps inside a frame, restarts), the unwrapper gives
+    what the per-sample rule gives: each step modulo 2^32, a step of half the range or more is
+    a restart taken as zero."""
+    u = TickUnwrapper()
+    got = np.concatenate(
+        [u.unwrap(np.array([start], dtype=np.uint32))]
+        + [u.unwrap(np.array(f, dtype=np.uint32)) for f in frames]
+    )
+    want, prev, resets = [start], start, 0
+    for frame in frames:
+        backwards = False
+        for tick in frame:
+            step = (tick - prev) % 2**32
+            if step >= 2**31:
+                backwards, step = True, 0
+            want.append(want[-1] + step)
+            prev = tick
+        resets += backwards
+    assert got.tolist() == want and u.resets == resets
 
 
 def test_clock_map_recovers_offset_and_drift_from_delayed_arrivals() -> None:
