@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import quaternion as quat
+from ._kernels import block_integrals, sample_outputs
 from .errors import InputError
 from .integration import earth_rate_enu
 from .sixacc import pair_average, pair_terms
@@ -324,14 +325,10 @@ class Estimator(ABC):
         f3 = f.reshape(nb, k, 3)
         d2 = dt.reshape(nb, k)
         v2 = valid.reshape(nb, k)
-        theta = g3 * d2[..., None]
-        S = np.cumsum(theta, axis=1)
-        tau = np.cumsum(d2, axis=1)
-        s_prev = S - theta
-        tau_prev = tau - d2
-        C = np.cumsum(0.5 * np.cross(s_prev, theta), axis=1)  # coning term (integration.py)
-        A = np.cumsum(s_prev * d2[..., None], axis=1)
-        B = np.cumsum(tau_prev[..., None] * theta, axis=1)
+        # running sums of θ = ω dt: S, tau, the coning term C (integration.py), A and B
+        S, C, A, B = (np.empty((nb, k, 3)) for _ in range(4))
+        tau = np.empty((nb, k))
+        block_integrals(np.ascontiguousarray(g3), np.ascontiguousarray(d2), S, tau, C, A, B)
         count = v2.sum(axis=1)
         w = v2[..., None] / np.maximum(count, 1)[:, None, None]
         f_mean = (f3 * w).sum(axis=1)
@@ -388,25 +385,17 @@ class Estimator(ABC):
                 self._q = q_end if np.all(np.isfinite(q_end)) else quat.IDENTITY.copy()
                 self._drift = np.zeros(3)
                 self._gain = np.eye(3)
-        # per-sample outputs for every block, vectorised
-        bb = beta[:, None, :]
-        alpha = (
-            blocks.S - bb * blocks.tau[..., None] + blocks.C
-            - 0.5 * (np.cross(blocks.A, bb) + np.cross(bb, blocks.B))
-        )
-        # scale/misalignment correction A (≈ I): applied to the rotation vector, exact to first
-        # order in A − I (the coning term rotates with it)
-        if not np.allclose(gain, np.eye(3)):
-            alpha = np.einsum("bij,bkj->bki", gain, alpha)
-        q = quat.multiply(q_start[:, None, :], quat.exp_map(alpha))
-        if np.any(earth):
-            # exp(−ω_ie τ) with ω_ie τ < 1e-5 rad: first order is exact to 1e-11 rad
-            e_q = np.empty(blocks.tau.shape + (4,))
-            e_q[..., 0] = 1.0
-            e_q[..., 1:] = (-0.5 * earth) * blocks.tau[..., None]
-            q = quat.multiply(e_q, q)
-        q = quat.normalize(q.reshape(-1, 4)[:n])
-        rate = np.einsum("bij,bkj->bki", gain, blocks.gyro - bb).reshape(-1, 3)[:n]
+        # Per-sample outputs of every block (_kernels.sample_outputs): the rotation vector
+        # α' = S − β τ + C − ½ (A × β + β × B) with the block's drift β, the scale/misalignment
+        # correction A (≈ I) applied to it (exact to first order in A − I: the coning term
+        # rotates with it), q = exp(−ω_ie τ) ⊗ q_start ⊗ exp(α'), exp(−ω_ie τ) to first order
+        # (ω_ie τ < 1e-5 rad: exact to 1e-11 rad), and the gimbal angles of q.
+        q = np.empty((n, 4))
+        euler_rad = np.empty((n, 3))
+        rate = np.empty((n, 3))
+        sample_outputs(blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B,
+                       np.ascontiguousarray(blocks.gyro), beta, gain, q_start,
+                       np.ascontiguousarray(earth, dtype=np.float64), n, q, euler_rad, rate)
         drift = np.repeat(beta, k, axis=0)[:n]
         sig = np.repeat(sigma, k, axis=0)[:n]
         # pending: samples of the incomplete last block, re-run with the next chunk
@@ -415,8 +404,7 @@ class Estimator(ABC):
             self._pending = (tt[n_full:], g[n_full:], a[n_full:], dt[n_full:])
         else:
             self._pending = None
-        euler = np.rad2deg(quat.to_euler(q))
-        return Estimate(tt, q, euler, np.rad2deg(sig), rate, drift)
+        return Estimate(tt, q, np.rad2deg(euler_rad), np.rad2deg(sig), rate, drift)
 
     @staticmethod
     def _propagate(

@@ -1,0 +1,155 @@
+"""Jitted loops of the estimator engine: block integrals and per-sample outputs.
+
+The gateway feeds the estimator 50 samples at a time. At that size the vectorised numpy of
+:mod:`estimator.core` spends most of its time in per-call overhead (dozens of small array
+operations per block), so the two per-sample passes run here instead, as plain loops:
+
+- :func:`block_integrals`: the running sums ``S, tau, C, A, B`` of a block (docs/estimator.md,
+  "Integration"), in the same order of operations as the ``np.cumsum`` formulation they
+  replace, so the filter sees bit-identical inputs;
+- :func:`sample_outputs`: each sample's attitude ``exp(−ω_ie τ) ⊗ q_start ⊗ exp(α')`` and its
+  gimbal angles, with the same formulas as :mod:`estimator.quaternion`.
+
+Conventions: :mod:`estimator.quaternion` (Hamilton, scalar first, platform → ENU; gimbal
+order ``R = Rx·Ry·Rz``). Tests compare both kernels with the numpy reference.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+__all__ = ["block_integrals", "sample_outputs"]
+
+FloatArray = NDArray[np.float64]
+
+
+@njit(cache=True)
+def block_integrals(
+    g3: FloatArray, d2: FloatArray, S: FloatArray, tau: FloatArray, C: FloatArray,
+    A: FloatArray, B: FloatArray,
+) -> None:
+    """Fill the integrals of ``nb`` blocks of ``k`` samples (shapes as ``Blocks``).
+
+    ``θ_j = ω_j dt_j``; ``S`` = Σθ; ``tau`` = Σdt; ``C`` = Σ ½ S_{j−1} × θ_j (coning);
+    ``A`` = Σ S_{j−1} dt_j; ``B`` = Σ τ_{j−1} θ_j, each running over the block.
+    """
+    nb, k = d2.shape
+    for b in range(nb):
+        s0 = s1 = s2 = 0.0
+        c0 = c1 = c2 = 0.0
+        a0 = a1 = a2 = 0.0
+        b0 = b1 = b2 = 0.0
+        t = 0.0
+        for j in range(k):
+            d = d2[b, j]
+            th0, th1, th2 = g3[b, j, 0] * d, g3[b, j, 1] * d, g3[b, j, 2] * d
+            # ½ (S_{j−1} × θ_j), as np.cross then the factor
+            c0 += 0.5 * (s1 * th2 - s2 * th1)
+            c1 += 0.5 * (s2 * th0 - s0 * th2)
+            c2 += 0.5 * (s0 * th1 - s1 * th0)
+            a0 += s0 * d
+            a1 += s1 * d
+            a2 += s2 * d
+            b0 += t * th0
+            b1 += t * th1
+            b2 += t * th2
+            s0 += th0
+            s1 += th1
+            s2 += th2
+            t += d
+            S[b, j, 0], S[b, j, 1], S[b, j, 2] = s0, s1, s2
+            C[b, j, 0], C[b, j, 1], C[b, j, 2] = c0, c1, c2
+            A[b, j, 0], A[b, j, 1], A[b, j, 2] = a0, a1, a2
+            B[b, j, 0], B[b, j, 1], B[b, j, 2] = b0, b1, b2
+            tau[b, j] = t
+
+
+@njit(cache=True)
+def _gain_is_identity(gain: FloatArray) -> bool:
+    """``np.allclose(gain, I)`` (rtol 1e-5, atol 1e-8) over every block."""
+    for b in range(gain.shape[0]):
+        for i in range(3):
+            for j in range(3):
+                ref = 1.0 if i == j else 0.0
+                if not abs(gain[b, i, j] - ref) <= 1e-8 + 1e-5 * abs(ref):
+                    return False
+    return True
+
+
+@njit(cache=True)
+def sample_outputs(
+    S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
+    gyro: FloatArray, beta: FloatArray, gain: FloatArray, q_start: FloatArray,
+    earth: FloatArray, n: int, q_out: FloatArray, euler_out: FloatArray, rate_out: FloatArray,
+) -> None:
+    """Per-sample attitude ``q_out (n, 4)``, gimbal angles ``euler_out (n, 3)`` rad and
+    corrected rate ``rate_out (n, 3)`` rad/s for the first ``n`` samples of the blocks.
+
+    ``α' = S − β τ + C − ½ (A × β + β × B)`` with block ``b``'s drift ``β = beta[b]``; the
+    gain ``A_b`` (scale and misalignment, ≈ I) acts on ``α'`` unless every block's is within
+    ``allclose`` of I; ``q = exp(−ω_ie τ) ⊗ q_start[b] ⊗ exp(α')``, normalised.
+    """
+    nb, k = tau.shape
+    use_gain = not _gain_is_identity(gain)
+    has_earth = earth[0] != 0.0 or earth[1] != 0.0 or earth[2] != 0.0
+    inv2pi = 0.5 / np.pi
+    i = 0
+    for b in range(nb):
+        be0, be1, be2 = beta[b, 0], beta[b, 1], beta[b, 2]
+        pw, px, py, pz = q_start[b, 0], q_start[b, 1], q_start[b, 2], q_start[b, 3]
+        for j in range(k):
+            if i >= n:
+                return
+            ta = tau[b, j]
+            a_0, a_1, a_2 = A[b, j, 0], A[b, j, 1], A[b, j, 2]
+            b_0, b_1, b_2 = B[b, j, 0], B[b, j, 1], B[b, j, 2]
+            # A × β + β × B
+            x0 = (a_1 * be2 - a_2 * be1) + (be1 * b_2 - be2 * b_1)
+            x1 = (a_2 * be0 - a_0 * be2) + (be2 * b_0 - be0 * b_2)
+            x2 = (a_0 * be1 - a_1 * be0) + (be0 * b_1 - be1 * b_0)
+            v0 = S[b, j, 0] - be0 * ta + C[b, j, 0] - 0.5 * x0
+            v1 = S[b, j, 1] - be1 * ta + C[b, j, 1] - 0.5 * x1
+            v2 = S[b, j, 2] - be2 * ta + C[b, j, 2] - 0.5 * x2
+            g0 = gyro[b, j, 0] - be0
+            g1 = gyro[b, j, 1] - be1
+            g2 = gyro[b, j, 2] - be2
+            if use_gain:
+                m = gain[b]
+                v0, v1, v2 = (m[0, 0] * v0 + m[0, 1] * v1 + m[0, 2] * v2,
+                              m[1, 0] * v0 + m[1, 1] * v1 + m[1, 2] * v2,
+                              m[2, 0] * v0 + m[2, 1] * v1 + m[2, 2] * v2)
+            m = gain[b]
+            rate_out[i, 0] = m[0, 0] * g0 + m[0, 1] * g1 + m[0, 2] * g2
+            rate_out[i, 1] = m[1, 0] * g0 + m[1, 1] * g1 + m[1, 2] * g2
+            rate_out[i, 2] = m[2, 0] * g0 + m[2, 1] * g1 + m[2, 2] * g2
+            # exp(α'/2), as quaternion.exp_map: sin(a/2)/a = ½ sinc(a / 2π)
+            angle = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            y = np.pi * (angle * inv2pi if angle != 0.0 else 1.0e-20)
+            s = 0.5 * (math.sin(y) / y)
+            ew, ex, ey, ez = math.cos(0.5 * angle), s * v0, s * v1, s * v2
+            qw = pw * ew - px * ex - py * ey - pz * ez
+            qx = pw * ex + px * ew + py * ez - pz * ey
+            qy = pw * ey - px * ez + py * ew + pz * ex
+            qz = pw * ez + px * ey - py * ex + pz * ew
+            if has_earth:  # exp(−ω_ie τ) to first order (ω_ie τ < 1e-5 rad)
+                hx, hy, hz = -0.5 * earth[0] * ta, -0.5 * earth[1] * ta, -0.5 * earth[2] * ta
+                qw, qx, qy, qz = (qw - hx * qx - hy * qy - hz * qz,
+                                  qx + hx * qw + hy * qz - hz * qy,
+                                  qy - hx * qz + hy * qw + hz * qx,
+                                  qz + hx * qy - hy * qx + hz * qw)
+            norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
+            q_out[i, 0], q_out[i, 1], q_out[i, 2], q_out[i, 3] = qw, qx, qy, qz
+            # gimbal angles (quaternion.to_euler: R = Rx·Ry·Rz)
+            r02 = 2.0 * (qx * qz + qw * qy)
+            r12 = 2.0 * (qy * qz - qw * qx)
+            r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+            r01 = 2.0 * (qx * qy - qw * qz)
+            r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+            euler_out[i, 0] = math.atan2(-r12, r22)
+            euler_out[i, 1] = math.asin(min(max(r02, -1.0), 1.0))
+            euler_out[i, 2] = math.atan2(-r01, r00)
+            i += 1

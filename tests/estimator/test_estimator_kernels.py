@@ -1,0 +1,68 @@
+"""The jitted estimator loops against the numpy formulation they replace (docs/estimator.md)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from estimator import quaternion as quat
+from estimator._kernels import block_integrals, sample_outputs
+
+
+def _numpy_integrals(g3: np.ndarray, d2: np.ndarray) -> tuple[np.ndarray, ...]:
+    theta = g3 * d2[..., None]
+    S = np.cumsum(theta, axis=1)
+    tau = np.cumsum(d2, axis=1)
+    s_prev, tau_prev = S - theta, tau - d2
+    C = np.cumsum(0.5 * np.cross(s_prev, theta), axis=1)
+    A = np.cumsum(s_prev * d2[..., None], axis=1)
+    B = np.cumsum(tau_prev[..., None] * theta, axis=1)
+    return S, tau, C, A, B
+
+
+def _blocks(seed: int, nb: int = 4, k: int = 25) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    g3 = rng.normal(0.0, 2.0, (nb, k, 3))  # up to several rad/s: coning terms matter
+    d2 = rng.uniform(1.5e-4, 2.5e-4, (nb, k))  # 5 kHz with jitter
+    return g3, d2
+
+
+def test_block_integrals_equal_the_cumsum_formulation() -> None:
+    g3, d2 = _blocks(1)
+    nb, k = d2.shape
+    S, C, A, B = (np.empty((nb, k, 3)) for _ in range(4))
+    tau = np.empty((nb, k))
+    block_integrals(g3, d2, S, tau, C, A, B)
+    for got, want in zip((S, tau, C, A, B), _numpy_integrals(g3, d2), strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-18)
+
+
+@pytest.mark.parametrize("gain_off", [0.0, 2e-3])
+@pytest.mark.parametrize("earth", [(0.0, 0.0, 0.0), (0.0, 5.2e-5, 5.1e-5)])
+def test_sample_outputs_equal_the_quaternion_module(
+    gain_off: float, earth: tuple[float, float, float]
+) -> None:
+    g3, d2 = _blocks(2)
+    nb, k = d2.shape
+    S, tau, C, A, B = _numpy_integrals(g3, d2)
+    rng = np.random.default_rng(3)
+    beta = rng.normal(0.0, 1e-3, (nb, 3))
+    gain = np.eye(3) + gain_off * rng.normal(size=(nb, 3, 3))
+    q_start = quat.normalize(rng.normal(size=(nb, 4)))
+    e = np.asarray(earth)
+    n = nb * k - 7  # the last block incomplete
+    q, euler, rate = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+    sample_outputs(S, tau, C, A, B, g3, beta, gain, q_start, e, n, q, euler, rate)
+
+    bb = beta[:, None, :]
+    alpha = S - bb * tau[..., None] + C - 0.5 * (np.cross(A, bb) + np.cross(bb, B))
+    if not np.allclose(gain, np.eye(3)):
+        alpha = np.einsum("bij,bkj->bki", gain, alpha)
+    want_q = quat.multiply(q_start[:, None, :], quat.exp_map(alpha))
+    if np.any(e):
+        e_q = np.concatenate([np.ones(tau.shape + (1,)), (-0.5 * e) * tau[..., None]], axis=-1)
+        want_q = quat.multiply(e_q, want_q)
+    want_q = quat.normalize(want_q.reshape(-1, 4)[:n])
+    np.testing.assert_allclose(q, want_q, atol=1e-14)
+    np.testing.assert_allclose(euler, quat.to_euler(want_q), atol=1e-12)
+    want_rate = np.einsum("bij,bkj->bki", gain, g3 - bb).reshape(-1, 3)[:n]
+    np.testing.assert_allclose(rate, want_rate, atol=1e-14)
