@@ -82,18 +82,28 @@ def _gain_is_identity(gain: FloatArray) -> bool:
 @njit(cache=True)
 def sample_outputs(
     S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
-    gyro: FloatArray, beta: FloatArray, gain: FloatArray, q_start: FloatArray,
-    earth: FloatArray, n: int, q_out: FloatArray, euler_out: FloatArray, rate_out: FloatArray,
+    gyro: FloatArray, beta: FloatArray, gain: FloatArray, gsens: FloatArray, F: FloatArray,
+    f: FloatArray, q_start: FloatArray, earth: FloatArray, n: int, q_out: FloatArray,
+    euler_out: FloatArray, rate_out: FloatArray, drift_out: FloatArray,
 ) -> None:
-    """Per-sample attitude ``q_out (n, 4)``, gimbal angles ``euler_out (n, 3)`` rad and
-    corrected rate ``rate_out (n, 3)`` rad/s for the first ``n`` samples of the blocks.
+    """Per-sample attitude ``q_out (n, 4)``, gimbal angles ``euler_out (n, 3)`` rad, corrected
+    rate ``rate_out (n, 3)`` rad/s and the drift removed ``drift_out (n, 3)`` rad/s for the
+    first ``n`` samples of the blocks.
 
-    ``α' = S − β τ + C − ½ (A × β + β × B)`` with block ``b``'s drift ``β = beta[b]``; the
-    gain ``A_b`` (scale and misalignment, ≈ I) acts on ``α'`` unless every block's is within
-    ``allclose`` of I; ``q = exp(−ω_ie τ) ⊗ q_start[b] ⊗ exp(α')``, normalised.
+    ``α' = S − β τ + C − ½ (A × β + β × B) − G F`` with block ``b``'s drift ``β = beta[b]``
+    and g-sensitivity ``G = gsens[b]`` (``F`` = ∫ f dt from the block start; all zero: none);
+    the gain ``A_b`` (scale and misalignment, ≈ I) acts on ``α'`` unless every block's is within
+    ``allclose`` of I; ``q = exp(−ω_ie τ) ⊗ q_start[b] ⊗ exp(α')``, normalised. The drift
+    removed from sample ``j`` is ``β + G f_j``; the rate is ``A_b (ω_j − β − G f_j)``.
     """
     nb, k = tau.shape
     use_gain = not _gain_is_identity(gain)
+    with_g = False
+    for b in range(gsens.shape[0]):
+        for i in range(3):
+            for j in range(3):
+                if gsens[b, i, j] != 0.0:
+                    with_g = True
     has_earth = earth[0] != 0.0 or earth[1] != 0.0 or earth[2] != 0.0
     inv2pi = 0.5 / np.pi
     i = 0
@@ -113,9 +123,19 @@ def sample_outputs(
             v0 = S[b, j, 0] - be0 * ta + C[b, j, 0] - 0.5 * x0
             v1 = S[b, j, 1] - be1 * ta + C[b, j, 1] - 0.5 * x1
             v2 = S[b, j, 2] - be2 * ta + C[b, j, 2] - 0.5 * x2
-            g0 = gyro[b, j, 0] - be0
-            g1 = gyro[b, j, 1] - be1
-            g2 = gyro[b, j, 2] - be2
+            r0, r1, r2 = be0, be1, be2  # the drift removed from this sample
+            if with_g:
+                gm = gsens[b]
+                v0 -= gm[0, 0] * F[b, j, 0] + gm[0, 1] * F[b, j, 1] + gm[0, 2] * F[b, j, 2]
+                v1 -= gm[1, 0] * F[b, j, 0] + gm[1, 1] * F[b, j, 1] + gm[1, 2] * F[b, j, 2]
+                v2 -= gm[2, 0] * F[b, j, 0] + gm[2, 1] * F[b, j, 1] + gm[2, 2] * F[b, j, 2]
+                r0 += gm[0, 0] * f[b, j, 0] + gm[0, 1] * f[b, j, 1] + gm[0, 2] * f[b, j, 2]
+                r1 += gm[1, 0] * f[b, j, 0] + gm[1, 1] * f[b, j, 1] + gm[1, 2] * f[b, j, 2]
+                r2 += gm[2, 0] * f[b, j, 0] + gm[2, 1] * f[b, j, 1] + gm[2, 2] * f[b, j, 2]
+            drift_out[i, 0], drift_out[i, 1], drift_out[i, 2] = r0, r1, r2
+            g0 = gyro[b, j, 0] - r0
+            g1 = gyro[b, j, 1] - r1
+            g2 = gyro[b, j, 2] - r2
             if use_gain:
                 m = gain[b]
                 v0, v1, v2 = (m[0, 0] * v0 + m[0, 1] * v1 + m[0, 2] * v2,

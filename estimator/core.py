@@ -393,10 +393,12 @@ class Estimator(ABC):
         q = np.empty((n, 4))
         euler_rad = np.empty((n, 3))
         rate = np.empty((n, 3))
+        drift = np.empty((n, 3))
+        no_g = np.zeros((nb, 3, 3))
         sample_outputs(blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B,
-                       np.ascontiguousarray(blocks.gyro), beta, gain, q_start,
-                       np.ascontiguousarray(earth, dtype=np.float64), n, q, euler_rad, rate)
-        drift = np.repeat(beta, k, axis=0)[:n]
+                       np.ascontiguousarray(blocks.gyro), beta, gain, no_g, blocks.S,
+                       blocks.S, q_start, np.ascontiguousarray(earth, dtype=np.float64), n, q,
+                       euler_rad, rate, drift)
         sig = np.repeat(sigma, k, axis=0)[:n]
         # pending: samples of the incomplete last block, re-run with the next chunk
         n_full = (n // k) * k

@@ -49,12 +49,18 @@ def test_sample_outputs_equal_the_quaternion_module(
     gain = np.eye(3) + gain_off * rng.normal(size=(nb, 3, 3))
     q_start = quat.normalize(rng.normal(size=(nb, 4)))
     e = np.asarray(earth)
+    gsens = gain_off * rng.normal(size=(nb, 3, 3))  # rad/s per m/s²: none, or some
+    f = rng.normal(0.0, 5.0, (nb, k, 3))
+    F = np.cumsum(f * d2[..., None], axis=1)
     n = nb * k - 7  # the last block incomplete
-    q, euler, rate = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
-    sample_outputs(S, tau, C, A, B, g3, beta, gain, q_start, e, n, q, euler, rate)
+    q, euler, rate, drift = (np.empty((n, w)) for w in (4, 3, 3, 3))
+    sample_outputs(S, tau, C, A, B, g3, beta, gain, gsens, F, f, q_start, e, n, q, euler, rate,
+                   drift)
 
     bb = beta[:, None, :]
     alpha = S - bb * tau[..., None] + C - 0.5 * (np.cross(A, bb) + np.cross(bb, B))
+    alpha = alpha - np.einsum("bij,bkj->bki", gsens, F)
+    removed = bb + np.einsum("bij,bkj->bki", gsens, f)
     if not np.allclose(gain, np.eye(3)):
         alpha = np.einsum("bij,bkj->bki", gain, alpha)
     want_q = quat.multiply(q_start[:, None, :], quat.exp_map(alpha))
@@ -64,5 +70,6 @@ def test_sample_outputs_equal_the_quaternion_module(
     want_q = quat.normalize(want_q.reshape(-1, 4)[:n])
     np.testing.assert_allclose(q, want_q, atol=1e-14)
     np.testing.assert_allclose(euler, quat.to_euler(want_q), atol=1e-12)
-    want_rate = np.einsum("bij,bkj->bki", gain, g3 - bb).reshape(-1, 3)[:n]
+    want_rate = np.einsum("bij,bkj->bki", gain, g3 - removed).reshape(-1, 3)[:n]
     np.testing.assert_allclose(rate, want_rate, atol=1e-14)
+    np.testing.assert_allclose(drift, removed.reshape(-1, 3)[:n], atol=1e-18)
