@@ -7,6 +7,8 @@ operations per block), so the two per-sample passes run here instead, as plain l
 - :func:`block_integrals`: the running sums ``S, tau, C, A, B`` of a block (docs/estimator.md,
   "Integration"), in the same order of operations as the ``np.cumsum`` formulation they
   replace, so the filter sees bit-identical inputs;
+- :func:`block_summaries`: the per-block means the filter's measurements use (specific force
+  mean and spread, gyro moments, pair terms) and ``F = ∫ f dt``, one pass per block;
 - :func:`sample_outputs`: each sample's attitude ``exp(−ω_ie τ) ⊗ q_start ⊗ exp(α')`` and its
   gimbal angles, with the same formulas as :mod:`estimator.quaternion`.
 
@@ -21,7 +23,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["block_integrals", "sample_outputs"]
+__all__ = ["block_integrals", "block_summaries", "sample_outputs"]
 
 FloatArray = NDArray[np.float64]
 
@@ -65,6 +67,64 @@ def block_integrals(
             A[b, j, 0], A[b, j, 1], A[b, j, 2] = a0, a1, a2
             B[b, j, 0], B[b, j, 1], B[b, j, 2] = b0, b1, b2
             tau[b, j] = t
+
+
+@njit(cache=True)
+def block_summaries(
+    g3: FloatArray, f3: FloatArray, d2: FloatArray, s3: FloatArray, count: NDArray[np.int64],
+    F: FloatArray, f_mean: FloatArray, f_std: FloatArray, gyro_mean: FloatArray,
+    gyro_sq_mean: FloatArray, gyro_std: FloatArray, pair_mean: FloatArray,
+) -> None:
+    """Per-block means of ``nb`` blocks of ``k`` samples whose first ``count[b]`` are valid
+    (the rest zero padding): centre specific force mean and RMS deviation (over samples and
+    axes), gyro mean, mean square and RMS deviation (root of the summed axis variances), pair
+    terms mean (``s3`` with no rows: a triad, NaN), and ``F`` = running ∫ f dt per sample."""
+    nb, k = d2.shape
+    has_pairs = s3.shape[0] > 0
+    for b in range(nb):
+        w = 1.0 / max(count[b], 1)
+        fm0 = fm1 = fm2 = 0.0
+        gm0 = gm1 = gm2 = 0.0
+        gq0 = gq1 = gq2 = 0.0
+        pm0 = pm1 = pm2 = 0.0
+        i0 = i1 = i2 = 0.0
+        for j in range(k):
+            wj = w if j < count[b] else 0.0
+            f0, f1, f2 = f3[b, j, 0], f3[b, j, 1], f3[b, j, 2]
+            g0, g1, g2 = g3[b, j, 0], g3[b, j, 1], g3[b, j, 2]
+            fm0 += f0 * wj
+            fm1 += f1 * wj
+            fm2 += f2 * wj
+            gm0 += g0 * wj
+            gm1 += g1 * wj
+            gm2 += g2 * wj
+            gq0 += g0 * g0 * wj
+            gq1 += g1 * g1 * wj
+            gq2 += g2 * g2 * wj
+            if has_pairs:
+                pm0 += s3[b, j, 0] * wj
+                pm1 += s3[b, j, 1] * wj
+                pm2 += s3[b, j, 2] * wj
+            d = d2[b, j]
+            i0 += f0 * d
+            i1 += f1 * d
+            i2 += f2 * d
+            F[b, j, 0], F[b, j, 1], F[b, j, 2] = i0, i1, i2
+        var = 0.0
+        for j in range(k):
+            wj = w if j < count[b] else 0.0
+            var += ((f3[b, j, 0] - fm0) ** 2 + (f3[b, j, 1] - fm1) ** 2
+                    + (f3[b, j, 2] - fm2) ** 2) * wj
+        f_mean[b, 0], f_mean[b, 1], f_mean[b, 2] = fm0, fm1, fm2
+        f_std[b] = math.sqrt(max(var, 0.0))
+        gyro_mean[b, 0], gyro_mean[b, 1], gyro_mean[b, 2] = gm0, gm1, gm2
+        gyro_sq_mean[b, 0], gyro_sq_mean[b, 1], gyro_sq_mean[b, 2] = gq0, gq1, gq2
+        gyro_std[b] = math.sqrt(max(gq0 - gm0 * gm0, 0.0) + max(gq1 - gm1 * gm1, 0.0)
+                                + max(gq2 - gm2 * gm2, 0.0))
+        if has_pairs:
+            pair_mean[b, 0], pair_mean[b, 1], pair_mean[b, 2] = pm0, pm1, pm2
+        else:
+            pair_mean[b, 0] = pair_mean[b, 1] = pair_mean[b, 2] = np.nan
 
 
 @njit(cache=True)

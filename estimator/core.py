@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import quaternion as quat
-from ._kernels import block_integrals, sample_outputs
+from ._kernels import block_integrals, block_summaries, sample_outputs
 from .errors import InputError
 from .integration import earth_rate_enu
 from .sixacc import pair_average, pair_terms
@@ -99,7 +99,8 @@ class Blocks:
     """Per-block views and summaries of one processing pass, ``nb`` blocks of ``K`` samples.
 
     Per sample ``(nb, K, ·)``: ``gyro`` rad/s, ``f`` centre specific force m/s², ``dt`` s,
-    ``valid`` (False on padding), and the integrals ``S, tau, C, A, B`` that give the
+    ``valid`` (False on padding), ``F`` (m/s, ``Σ f Δt`` from the block start, for a
+    g-sensitivity), and the integrals ``S, tau, C, A, B`` that give the
     coning-compensated rotation vector for any constant drift ``β``:
     ``α'_k = S_k − β τ_k + C_k − ½ (A_k × β + β × B_k)``.
     Per block ``(nb, ·)``: ``f_mean``, ``f_std`` (m/s², RMS deviation inside the block),
@@ -111,6 +112,7 @@ class Blocks:
     f: FloatArray
     dt: FloatArray
     valid: NDArray[np.bool_]
+    F: FloatArray
     S: FloatArray
     tau: FloatArray
     C: FloatArray
@@ -294,15 +296,17 @@ class Estimator(ABC):
             raise InputError(f"acc must have shape ({n}, 6) or ({n}, 3), got {a.shape}")
         if self._acc_cols is not None and a.shape[1] != self._acc_cols:
             raise InputError(f"acc changed from {self._acc_cols} to {a.shape[1]} columns")
+        # one sum per array finds a NaN or an infinity (the usual case: none); only then is
+        # the first bad sample looked for
         for name, arr in (("t", tt), ("gyro", g), ("acc", a)):
-            bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1) if n else np.zeros(0, bool)
-            if bad.any():
-                i = int(np.argmax(bad))
-                raise InputError(f"sample {i}: {name} is not finite")
-        steps = np.diff(tt)
+            if n and not math.isfinite(float(arr.sum())):
+                bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
+                if bad.any():
+                    raise InputError(f"sample {int(np.argmax(bad))}: {name} is not finite")
         if n and self._t_last is not None and tt[0] <= self._t_last:
             raise InputError(f"sample 0: time {float(tt[0])!r} does not follow {self._t_last!r}")
-        if np.any(steps <= 0):
+        if n > 1 and not bool((tt[1:] > tt[:-1]).all()):
+            steps = np.diff(tt)
             i = int(np.argmax(steps <= 0)) + 1
             raise InputError(f"sample {i}: time {float(tt[i])!r} is not after {float(tt[i - 1])!r}")
         if n:
@@ -328,23 +332,25 @@ class Estimator(ABC):
         # running sums of θ = ω dt: S, tau, the coning term C (integration.py), A and B
         S, C, A, B = (np.empty((nb, k, 3)) for _ in range(4))
         tau = np.empty((nb, k))
-        block_integrals(np.ascontiguousarray(g3), np.ascontiguousarray(d2), S, tau, C, A, B)
-        count = v2.sum(axis=1)
-        w = v2[..., None] / np.maximum(count, 1)[:, None, None]
-        f_mean = (f3 * w).sum(axis=1)
-        f_std = np.sqrt(np.maximum(((f3 - f_mean[:, None]) ** 2 * w).sum(axis=(1, 2)), 0.0))
-        gyro_mean = (g3 * w).sum(axis=1)
-        gyro_sq_mean = (g3 * g3 * w).sum(axis=1)
-        gyro_std = np.sqrt(np.maximum(gyro_sq_mean - gyro_mean**2, 0.0).sum(axis=1))
+        g3, f3, d2 = (np.ascontiguousarray(x) for x in (g3, f3, d2))
+        block_integrals(g3, d2, S, tau, C, A, B)
+        # valid samples come first in each block (padding only at the end of the last)
+        count = np.full(nb, k, dtype=np.int64)
+        count[-1] = k - pad
         if a.shape[1] == 6:
             s = pair_terms(a, self.lever_arm_m)
             if pad:
                 s = np.concatenate([s, np.zeros((pad, 3))])
-            pair_mean = (s.reshape(nb, k, 3) * w).sum(axis=1)
+            s3 = s.reshape(nb, k, 3)
         else:
-            pair_mean = np.full((nb, 3), np.nan)
+            s3 = np.zeros((0, k, 3))
+        F = np.empty((nb, k, 3))
+        f_mean, gyro_mean, gyro_sq_mean, pair_mean = (np.empty((nb, 3)) for _ in range(4))
+        f_std, gyro_std = np.empty(nb), np.empty(nb)
+        block_summaries(g3, f3, d2, s3, count, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
+                        gyro_std, pair_mean)
         return Blocks(
-            gyro=g3, f=f3, dt=d2, valid=v2, S=S, tau=tau, C=C, A=A, B=B,
+            gyro=g3, f=f3, dt=d2, valid=v2, F=F, S=S, tau=tau, C=C, A=A, B=B,
             f_mean=f_mean, f_std=f_std, gyro_mean=gyro_mean, gyro_sq_mean=gyro_sq_mean,
             gyro_std=gyro_std, pair_mean=pair_mean, count=count, duration=tau[:, -1],
         )
@@ -396,9 +402,9 @@ class Estimator(ABC):
         drift = np.empty((n, 3))
         no_g = np.zeros((nb, 3, 3))
         sample_outputs(blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B,
-                       np.ascontiguousarray(blocks.gyro), beta, gain, no_g, blocks.S,
-                       blocks.S, q_start, np.ascontiguousarray(earth, dtype=np.float64), n, q,
-                       euler_rad, rate, drift)
+                       blocks.gyro, beta, gain, no_g, blocks.F, blocks.f, q_start,
+                       np.ascontiguousarray(earth, dtype=np.float64), n, q, euler_rad, rate,
+                       drift)
         sig = np.repeat(sigma, k, axis=0)[:n]
         # pending: samples of the incomplete last block, re-run with the next chunk
         n_full = (n // k) * k

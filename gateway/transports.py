@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -54,6 +56,15 @@ class SerialTransport:
     pyserial raises ``SerialException`` (not ``b''``) when the far end closes; that becomes
     :class:`LinkLostError`. ``read`` returns as soon as any byte is there, so latency is not
     bounded by the timeout.
+
+    A local port (a tty, a pty) is opened and configured by pyserial, but read with one
+    ``select`` and one ``os.read`` of everything waiting on its file descriptor: the same
+    system calls pyserial's ``read`` makes, without its per-call set-up (pyserial needs two
+    ``select`` calls, an ``ioctl`` and two reads to return "whatever is there"), which is a
+    third of the gateway's link cost at 500 frames a second. The far end closing still raises
+    :class:`LinkLostError`: an ``OSError`` from ``read``, or a descriptor that selects readable
+    and returns nothing, as pyserial reports it. URL backends (``socket://``) use pyserial's
+    ``read``.
     """
 
     def __init__(self, port: str, baud: int = 2_000_000, *, exclusive: bool = True) -> None:
@@ -75,8 +86,14 @@ class SerialTransport:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkOpenError(f"cannot open {port}: {exc}") from exc
         self._timeout = 0.02
+        self._fd: int | None = None
+        if not self._url:
+            with contextlib.suppress(AttributeError, OSError, ValueError, TypeError):
+                self._fd = int(self._serial.fileno())
 
     def read(self, max_bytes: int, timeout: float) -> bytes:
+        if self._fd is not None:
+            return self._read_fd(self._fd, max_bytes, timeout)
         try:
             if timeout != self._timeout:
                 self._serial.timeout = timeout
@@ -98,6 +115,23 @@ class SerialTransport:
         except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
             # TypeError/AttributeError: pyserial on a port closed under its feet.
             raise LinkLostError(f"{self.port}: {exc}") from exc
+
+    def _read_fd(self, fd: int, max_bytes: int, timeout: float) -> bytes:
+        try:
+            ready, _, _ = select.select([fd], [], [], max(0.0, timeout))
+            if not ready:
+                return b""
+            data = os.read(fd, max_bytes)
+        except (InterruptedError, BlockingIOError):  # a signal; readable, then taken
+            return b""
+        except (OSError, ValueError) as exc:  # EIO: the far end (USB device, pty) is gone
+            raise LinkLostError(f"{self.port}: {exc}") from exc
+        if not data:
+            raise LinkLostError(
+                f"{self.port}: device reports readiness to read but returned no data "
+                "(device disconnected?)"
+            )
+        return data
 
     def write(self, data: bytes) -> None:
         try:

@@ -73,3 +73,38 @@ def test_sample_outputs_equal_the_quaternion_module(
     want_rate = np.einsum("bij,bkj->bki", gain, g3 - removed).reshape(-1, 3)[:n]
     np.testing.assert_allclose(rate, want_rate, atol=1e-14)
     np.testing.assert_allclose(drift, removed.reshape(-1, 3)[:n], atol=1e-18)
+
+
+@pytest.mark.parametrize("pairs", [True, False])
+def test_block_summaries_equal_the_numpy_means(pairs: bool) -> None:
+    from estimator._kernels import block_summaries
+
+    g3, d2 = _blocks(4)
+    nb, k = d2.shape
+    rng = np.random.default_rng(5)
+    f3 = rng.normal(0.0, 3.0, (nb, k, 3)) + np.array([0.0, 0.0, 9.8])
+    s3 = rng.normal(0.0, 0.5, (nb, k, 3)) if pairs else np.zeros((0, k, 3))
+    count = np.full(nb, k, dtype=np.int64)
+    count[-1] = k - 9  # the last block padded
+    valid = np.arange(k)[None, :] < count[:, None]
+    for arr in (g3, f3, d2) + ((s3,) if pairs else ()):
+        arr[~valid] = 0.0
+    F = np.empty((nb, k, 3))
+    f_mean, gm, gq, pm = (np.empty((nb, 3)) for _ in range(4))
+    f_std, g_std = np.empty(nb), np.empty(nb)
+    block_summaries(g3, f3, d2, s3, count, F, f_mean, f_std, gm, gq, g_std, pm)
+
+    w = valid[..., None] / count[:, None, None]
+    want_f = (f3 * w).sum(axis=1)
+    np.testing.assert_allclose(f_mean, want_f, rtol=1e-13)
+    np.testing.assert_allclose(
+        f_std, np.sqrt(((f3 - want_f[:, None]) ** 2 * w).sum(axis=(1, 2))), rtol=1e-12)
+    np.testing.assert_allclose(gm, (g3 * w).sum(axis=1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(gq, (g3 * g3 * w).sum(axis=1), rtol=1e-12)
+    np.testing.assert_allclose(
+        g_std, np.sqrt(np.maximum(gq - gm**2, 0.0).sum(axis=1)), rtol=1e-12)
+    np.testing.assert_allclose(F, np.cumsum(f3 * d2[..., None], axis=1), rtol=1e-12)
+    if pairs:
+        np.testing.assert_allclose(pm, (s3 * w).sum(axis=1), rtol=1e-12, atol=1e-15)
+    else:
+        assert np.isnan(pm).all()
