@@ -383,11 +383,14 @@ def _targets(rows: dict[str, dict[str, float]]) -> str:
     def yes(flag: bool) -> str:
         return "yes" if flag else "**no**"
 
+    cover = [ours.get(f"within_2sigma_{a}") for a in ("roll", "pitch", "azimuth")]
+    honest = all(c is not None and 0.90 <= c <= 0.99 for c in cover)
     return (
         f"Targets: lowest tilt RMS of all methods: {yes(best == 'stabplat')} (lowest: {best}, "
         f"{rows[best]['tilt_rms']:.4f}°); roll and pitch RMS at most a third of `paper`'s: "
         f"{yes(third)}; azimuth RMS no worse than `paper`'s: {yes(az)} "
-        f"({ours['azimuth_rms']:.3f}° against {paper['azimuth_rms']:.3f}°)."
+        f"({ours['azimuth_rms']:.3f}° against {paper['azimuth_rms']:.3f}°); "
+        f"90-99 % of samples within 2σ on every angle: {yes(honest)}."
     )
 
 
