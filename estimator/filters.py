@@ -42,6 +42,8 @@ __all__ = [
     "rest_detected",
     "RestWindow",
     "skew",
+    "schmidt_update",
+    "bias_excitation_rate",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -153,6 +155,46 @@ def drift_dynamics(
     # pair-term biases wander as the attitude moves the accelerometers' g-coupling
     q[30:33, 30:33] = np.eye(3) * model.pair_bias_walk**2 * dt
     return phi, q
+
+
+def schmidt_update(
+    x: FloatArray,
+    p: FloatArray,
+    z: FloatArray,
+    h: FloatArray,
+    r: FloatArray,
+    consider: NDArray[np.bool_] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Kalman update with Schmidt *consider* states, Joseph form: ``(x (n,), P (n, n))``.
+
+    ``z (k,)``, ``H (k, n)``, ``R (k, k)``; ``consider (n,)`` marks the states whose estimate is
+    held (their rows of the gain are zero) while their uncertainty and its correlations stay
+    in P and so still widen the innovation covariance and the other states' σ. The Joseph form
+    ``P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` is exact for any gain, so P stays the covariance
+    of the actual error; with no consider state this is the ordinary optimal update.
+    """
+    ph = p @ h.T
+    s = h @ ph + r
+    k = np.linalg.solve(s, ph.T).T  # K = P Hᵀ S⁻¹ (S symmetric)
+    if consider is not None:
+        k[consider] = 0.0
+    x_new = x + k @ (z - h @ x)
+    ikh = np.eye(len(x)) - k @ h
+    p_new = ikh @ p @ ikh.T + k @ r @ k.T
+    return x_new, 0.5 * (p_new + p_new.T)
+
+
+def bias_excitation_rate(model: SensorModel, gravity: float) -> float:
+    """Rotation rate, rad/s, above which the centre accelerometer bias is worth learning.
+
+    The bias enters the gravity direction rotated into ENU, ``R a / g``; it is told apart from
+    a tilt error only by how ``R a`` moves as the platform turns: over one Gauss-Markov
+    correlation time τ that is ``ω τ σ_a / g``. In the same time the unresolved drift moves
+    the tilt by about ``σ_m τ``. The rotation separates the two only when the first exceeds
+    the second: ``ω > σ_m g / σ_a`` (1.4 °/s for this board). Below it (a servo-held platform
+    drifting at 0.1 °/s, a stabilised ship) the bias is a consider state.
+    """
+    return model.gyro_gm_sigma * gravity / model.acc_bias_sigma
 
 
 def gravity_measurement(
@@ -479,6 +521,9 @@ class StabplatEstimator(Estimator):
         self._align_count = 0
         self._align_blocks = 0
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
+        self._excitation_rate = bias_excitation_rate(m, self.gravity)
+        self._consider_acc = np.zeros(NX, dtype=bool)
+        self._consider_acc[9:12] = True
 
     def _start(self, blocks: Blocks, b: int) -> None:
         super()._start(blocks, b)
@@ -691,10 +736,14 @@ class StabplatEstimator(Estimator):
             self._drift = self._bias + self._gm + self._gsens @ f_plat
             self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
             return
-        zz = np.concatenate(z_rows).reshape(-1, 1)
+        zz = np.concatenate(z_rows)
         hh = np.vstack(h_rows)
-        self.kf.update(zz, R=np.diag(r_diag), H=hh)
-        x = self.kf.x.reshape(-1)
+        # the accelerometer bias is learnt only while the platform turns fast enough to tell
+        # it from a tilt error (bias_excitation_rate); otherwise it is a consider state
+        turning = float(np.linalg.norm(w_mean - r_t @ self.earth_rate_ref))
+        consider = None if turning > self._excitation_rate else self._consider_acc
+        x, self.kf.P = schmidt_update(
+            self.kf.x.reshape(-1), self.kf.P, zz, hh, np.diag(r_diag), consider)
         self._q = quat.multiply1(quat.exp_map1(x[0:3]), q_end)
         self._bias = self._bias + x[3:6]
         self._gm = self._gm + x[6:9]
@@ -705,6 +754,4 @@ class StabplatEstimator(Estimator):
         self._gain = np.asarray(np.linalg.inv(np.eye(3) + self._dm), dtype=np.float64)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
-        p = self.kf.P
-        self.kf.P = 0.5 * (p + p.T)
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
