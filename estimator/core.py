@@ -214,6 +214,12 @@ class Estimator(ABC):
         self._started = False
         self._reset_filter()
 
+    def _block_drift(self, blocks: Blocks, b: int) -> FloatArray:
+        """Drift ``(3,)`` rad/s to remove from block ``b``'s gyros: by default the estimate left
+        by the previous block; a method whose drift depends on the block's own samples (the
+        g-sensitivity times its mean specific force) overrides it."""
+        return self._drift
+
     def _reset_filter(self) -> None:  # noqa: B027 - optional hook, empty by default
         """Method state back to its initial values."""
 
@@ -369,16 +375,16 @@ class Estimator(ABC):
                 # a start from an incomplete first block is provisional: redone once it fills
                 self._started = bool(full)
             q_start[b] = self._q
-            beta[b] = self._drift
+            beta[b] = self._block_drift(blocks, b)
             gain[b] = self._gain
             sigma[b] = self._sigma
             if not full:
                 break  # the last, incomplete block: outputs only, kept as pending
             half = k // 2 - 1 if k > 1 else 0
             a_mat = self._gain
-            q_mid = self._propagate(self._q, a_mat @ blocks.alpha(b, half, self._drift),
+            q_mid = self._propagate(self._q, a_mat @ blocks.alpha(b, half, beta[b]),
                                     blocks.tau[b, half], earth)
-            q_end = self._propagate(self._q, a_mat @ blocks.alpha(b, k - 1, self._drift),
+            q_end = self._propagate(self._q, a_mat @ blocks.alpha(b, k - 1, beta[b]),
                                     blocks.tau[b, k - 1], earth)
             self._step(blocks, b, q_mid, q_end)
             self._q = self._q / math.sqrt(float(self._q @ self._q))

@@ -311,7 +311,7 @@ class RestWindow:
         # if the window rejects that alternative too; when the drift is below what the window
         # resolves the two look alike and a zero-rate update would pull the drift estimate to
         # zero (the static seed-5 failure, docs/estimator.md)
-        return bool(np.any(np.abs(mean_rate - servo_rate) >= limit))
+        return bool(np.all(np.abs(mean_rate - servo_rate) >= limit))
 
 
 class _AlignedEstimator(Estimator):
@@ -630,13 +630,19 @@ class StabplatEstimator(Estimator):
         """Estimated centre accelerometer bias ``(3,)`` m/s², platform frame."""
         return self._acc_bias.copy()
 
+    def _block_drift(self, blocks: Blocks, b: int) -> FloatArray:
+        """Constant and Gauss-Markov drift plus the g-sensitivity times this block's own mean
+        specific force: the block integral of ``G f`` is exactly ``G f̄ Δt``, so vibration
+        from block to block is removed where it happens, not one block late."""
+        return self._bias + self._gm + self._gsens @ (blocks.f_mean[b] - self._acc_bias)
+
     def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
         m = self.model
         dt = float(blocks.duration[b])
         n = max(int(blocks.count[b]), 1)
         six = bool(np.isfinite(blocks.pair_mean[b, 0]))
         r_mid = quat.to_matrix1(q_mid)
-        w_mean = self._gain @ (blocks.gyro_mean[b] - self._drift)
+        w_mean = self._gain @ (blocks.gyro_mean[b] - self._block_drift(blocks, b))
         f_plat = blocks.f_mean[b] - self._acc_bias
         phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_plat)
         self.kf.predict(F=phi, Q=qd)
