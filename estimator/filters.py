@@ -63,7 +63,9 @@ class SensorModel:
     axis misalignment after nominal calibration (0.5 %, 1 mrad); ``gyro_g_sensitivity``
     (rad/s per m/s²), 1-σ of each of the nine g-sensitivity terms (±0.05 °/s/g uniform);
     ``pair_bias_sigma`` rad²/s², the bias of each pair term ``Δa/(2L)`` (5 mg sensor biases and
-    0.5 % scale mismatch against 1 g, over 2 L = 0.2 m), ``pair_bias_walk`` rad²/s²/√s.
+    0.5 % scale mismatch against 1 g, over 2 L = 0.2 m), ``pair_bias_walk`` rad²/s²/√s,
+    ``pair_scale_sigma``, the scale error of each pair term (the mean of its two sensors'
+    0.5 % scale errors: a constant of the unit, not noise).
     Accelerometers: ``acc_noise`` m/s²/√Hz per sensor (300 µg/√Hz), ``acc_sample_noise`` m/s²
     per sample per sensor (ADC: 0.27 m/s² per code); ``acc_bias_sigma`` m/s² per axis of the
     centre triad (5 mg per sensor halved by the pair average, plus 1 mrad axis tilts);
@@ -83,6 +85,7 @@ class SensorModel:
     gyro_g_sensitivity: float = math.radians(0.05) / 9.80665 / math.sqrt(3.0)
     pair_bias_sigma: float = 0.5
     pair_bias_walk: float = 0.01
+    pair_scale_sigma: float = 0.005 / math.sqrt(2.0)
     acc_noise: float = 300e-6 * 9.80665
     acc_sample_noise: float = 0.285
     acc_bias_sigma: float = 0.036
@@ -107,7 +110,7 @@ def skew(v: FloatArray) -> FloatArray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-NX = 33  # error-state size: φ, b, m, a, vec(δM), vec(G), pair-term biases
+NX = 36  # error-state size: φ, b, m, a, vec(δM), vec(G), pair-term biases and scales
 
 
 def drift_dynamics(
@@ -119,7 +122,7 @@ def drift_dynamics(
     rate: FloatArray | None = None,
     specific_force: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Discrete transition ``Φ (30, 30)`` and process noise ``Q (30, 30)`` over ``duration`` s.
+    """Discrete transition ``Φ (NX, NX)`` and process noise ``Q (NX, NX)`` over ``duration`` s.
 
     Error state ``x = [φ (ENU, rad), b (rad/s), m (rad/s), a (m/s²), vec(δM), vec(G)]``:
     attitude error (``R_true = (I + [φ×]) R``), the random-constant and Gauss-Markov parts of
@@ -200,7 +203,7 @@ def bias_excitation_rate(model: SensorModel, gravity: float) -> float:
 def gravity_measurement(
     f_mean: FloatArray, q_mid: FloatArray, gravity: float
 ) -> tuple[FloatArray, FloatArray, float]:
-    """Gravity-direction measurement: ``z (2,)``, ``H (2, 21)``, and ``|f|`` m/s².
+    """Gravity-direction measurement: ``z (2,)``, ``H (2, NX)``, and ``|f|`` m/s².
 
     ``R f/|f| ≈ e_z + e_z × φ + R a/g`` for a small ENU error φ and accelerometer bias ``a``,
     so the horizontal components are ``z = (−φ_y, φ_x) + (R a)_{x,y} / g`` (eq. 1 in error
@@ -282,10 +285,30 @@ class RestWindow:
         six: bool,
         servo_rate: FloatArray | None = None,
     ) -> bool:
-        """``servo_rate (3,)`` rad/s: what the gyros of a servo-held platform read (the Earth
-        rate); given, rest also needs the mean rate to differ from it beyond 3 σ."""
+        """Whether any axis is believed at rest (:meth:`rest_axes`)."""
+        return bool(np.any(self.rest_axes(expected_rate, drift_sigma, model, rate_hz, gravity,
+                                          six, servo_rate)))
+
+    def rest_axes(
+        self,
+        expected_rate: FloatArray,
+        drift_sigma: FloatArray,
+        model: SensorModel,
+        rate_hz: float,
+        gravity: float,
+        six: bool,
+        servo_rate: FloatArray | None = None,
+    ) -> NDArray[np.bool_]:
+        """Platform axes ``(3,)`` whose zero-rate measurement may be used (all False: no rest).
+
+        ``expected_rate (3,)`` rad/s: Earth rate plus drift estimate, platform axes;
+        ``drift_sigma (3,)`` rad/s its 1-σ. ``servo_rate (3,)`` rad/s: what the gyros of a
+        servo-held platform read (the Earth rate); given, an axis is used only if its mean rate
+        differs from it beyond 3 σ, and rest needs two such axes (a gimbal at its stop holds one
+        axis still while the servo keeps nulling, and turning, the others)."""
+        none = np.zeros(3, dtype=bool)
         if len(self.f) < self.size:
-            return False
+            return none
         t = np.asarray(self.t)
         f = np.asarray(self.f)
         dur = np.asarray(self.dur)
@@ -297,21 +320,23 @@ class RestWindow:
         block_sigma = a_sample / np.sqrt(np.maximum(n_per_block, 1.0))
         slope_sigma = math.sqrt(float(np.sum(tc * tc * block_sigma**2))) / sxx
         if np.any(np.abs(slope) > 3.0 * slope_sigma + 1e-4 * gravity):
-            return False
+            return none
         total = float(dur.sum())
         mean_rate = (np.asarray(self.g) * dur[:, None]).sum(axis=0) / total
         noise = model.arw(rate_hz) / math.sqrt(total)
         limit = 3.0 * np.sqrt(noise**2 + drift_sigma**2)
         if not np.all(np.abs(mean_rate - expected_rate) < limit):
-            return False
+            return none
         if servo_rate is None:
-            return True
+            return np.ones(3, dtype=bool)
         # the alternative: a servo-held platform nulls its gyros to the Earth rate, so they
         # read servo_rate and the platform turns at the (unseen) drift. Rest is believed only
         # if the window rejects that alternative too; when the drift is below what the window
         # resolves the two look alike and a zero-rate update would pull the drift estimate to
-        # zero (the static seed-5 failure, docs/estimator.md)
-        return bool(np.all(np.abs(mean_rate - servo_rate) >= limit))
+        # zero (the static seed-5 failure, docs/estimator.md). Only the axes that reject it
+        # are used, and at least two must
+        resolved = np.abs(mean_rate - servo_rate) >= limit
+        return resolved if int(resolved.sum()) >= 2 else none
 
 
 class _AlignedEstimator(Estimator):
@@ -476,8 +501,9 @@ class StabplatEstimator(Estimator):
         self.accel_corr_s = float(params.pop("accel_corr_s", 2.0))
         self.gravity_window_s = float(params.pop("gravity_window_s", 0.0))
         self.align_floor_deg = float(params.pop("align_floor_deg", 0.3))
-        # g-sensitivity states: principled, but in our runs they cost more than they gave
-        self.g_states = bool(params.pop("g_sensitivity_states", False))
+        # g-sensitivity states: the drift changes with the specific force as the platform
+        # tilts; without them the azimuth σ is overconfident (docs/estimator.md)
+        self.g_states = bool(params.pop("g_sensitivity_states", True))
         self.initial_tilt_sigma = math.radians(float(params.pop("initial_tilt_sigma_deg", 5.0)))
         if params:
             raise InputError(f"stabplat: unknown parameter(s) {sorted(params)}")
@@ -500,6 +526,7 @@ class StabplatEstimator(Estimator):
             + list(mis.reshape(-1))
             + [g_prior] * 9
             + [m.pair_bias_sigma**2] * 3
+            + [m.pair_scale_sigma**2] * 3
         )
         self._pair_bias = np.zeros(3)
         self._gsens = np.zeros((3, 3))
@@ -522,7 +549,12 @@ class StabplatEstimator(Estimator):
         self._align_blocks = 0
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
-        self._consider_acc = np.zeros(NX, dtype=bool)
+        # the pair-term scales are never told apart from the gyro scale (both scale the same
+        # squares), so they are always consider states; the accelerometer bias only when the
+        # platform turns too slowly to separate it from tilt
+        self._consider_always = np.zeros(NX, dtype=bool)
+        self._consider_always[33:36] = True
+        self._consider_acc = self._consider_always.copy()
         self._consider_acc[9:12] = True
 
     def _start(self, blocks: Blocks, b: int) -> None:
@@ -683,13 +715,13 @@ class StabplatEstimator(Estimator):
         # rest is only believed once gravity has pinned the horizontal drift: a servo-held
         # platform then shows gyro − Earth rate ≈ 0 ≠ drift and fails the window's rate test
         horizontal_known = max(cov_ref[0, 0], cov_ref[1, 1]) < self.rest_drift_sigma**2
+        axes = np.zeros(3, dtype=bool)
         if quiet and horizontal_known:
-            self.rest = self._rest_window.at_rest(
+            axes = self._rest_window.rest_axes(
                 r_t @ self.earth_rate_ref + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
                 m, self.rate_hz, self.gravity, six, servo_rate=r_t @ self.earth_rate_ref,
             )
-        else:
-            self.rest = False
+        self.rest = bool(np.any(axes))
         if self.rest:
             self.rest_blocks += 1
             hz = np.zeros((3, NX))
@@ -697,9 +729,10 @@ class StabplatEstimator(Estimator):
             hz[:, 3:6] = np.eye(3)
             hz[:, 6:9] = np.eye(3)
             hz[:, 21:30] = kron_f
-            z_rows.append(blocks.gyro_mean[b] - (r_t @ self.earth_rate_ref + drift_now))
-            h_rows.append(hz)
-            r_diag += [m.arw(self.rate_hz) ** 2 / dt] * 3
+            z_rest = blocks.gyro_mean[b] - (r_t @ self.earth_rate_ref + drift_now)
+            z_rows.append(z_rest[axes])
+            h_rows.append(hz[axes])
+            r_diag += [m.arw(self.rate_hz) ** 2 / dt] * int(axes.sum())
 
         # 3. squared-rate consistency of the pair differences (eq. 2, corrected eq. 3):
         # s_i = Σ_{j≠i} ω_j² + p_i with the pair-term bias p_i calibrated whenever the rates
@@ -722,12 +755,14 @@ class StabplatEstimator(Estimator):
             # true rate ≈ (I − δM) w: ∂s_i/∂δM_jk = −2 w_j w_k for j ≠ i
             hz[:, 12:21] = (jac[:, :, None] * w[None, None, :]).reshape(3, 9)
             hz[:, 30:33] = np.eye(3)
+            # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
+            hz[:, 33:36] = np.diag(pred - self._pair_bias)
             s_sigma = math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / (2.0 * self.lever_arm_m)
-            # the accelerometers' own scale errors (0.5 % each) scale s (0.36 % for a pair's
-            # mean) and turn a varying specific force into a pair difference (0.71 % of it):
+            # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
+            # k) and turn a varying specific force into a pair difference (0.71 % of it):
             # in vibration of several g that swamps the squares
             vib = math.sqrt(2.0) * 5e-3 * float(blocks.f_std[b]) / (2.0 * self.lever_arm_m)
-            r_s = s_sigma**2 / n + (0.0036 * (pred - self._pair_bias)) ** 2 + vib**2
+            r_s = s_sigma**2 / n + vib**2
             innov = blocks.pair_mean[b] - pred
             s_cov = np.diag(hz @ p @ hz.T) + r_s
             d2 = innov**2 / s_cov
@@ -747,7 +782,7 @@ class StabplatEstimator(Estimator):
         # the accelerometer bias is learnt only while the platform turns fast enough to tell
         # it from a tilt error (bias_excitation_rate); otherwise it is a consider state
         turning = float(np.linalg.norm(w_mean - r_t @ self.earth_rate_ref))
-        consider = None if turning > self._excitation_rate else self._consider_acc
+        consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update(
             self.kf.x.reshape(-1), self.kf.P, zz, hh, np.diag(r_diag), consider)
         self._q = quat.multiply1(quat.exp_map1(x[0:3]), q_end)

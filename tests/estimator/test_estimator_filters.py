@@ -143,3 +143,32 @@ def test_pair_differences_improve_the_turntable_azimuth(sim_run: Any) -> None:
     gyro_err = float(np.sqrt(np.mean(((d + 180.0) % 360.0 - 180.0)[keep] ** 2)))
     assert err[True] < 0.7 * err[False]
     assert err[True] < 0.5 * gyro_err
+
+
+def test_schmidt_update_is_the_kalman_update_and_holds_consider_states() -> None:
+    from filterpy.kalman import KalmanFilter
+
+    from estimator.filters import schmidt_update
+
+    rng = np.random.default_rng(3)
+    n, k = 6, 3
+    a = rng.standard_normal((n, n))
+    p = a @ a.T + np.eye(n)
+    h = rng.standard_normal((k, n))
+    r = np.diag(rng.uniform(0.5, 2.0, k))
+    x = rng.standard_normal(n)
+    z = rng.standard_normal(k)
+    kf = KalmanFilter(dim_x=n, dim_z=k)
+    kf.x, kf.P = x.reshape(-1, 1).copy(), p.copy()
+    kf.update(z.reshape(-1, 1), R=r, H=h)
+    x1, p1 = schmidt_update(x, p, z, h, r)
+    assert np.allclose(x1, kf.x.reshape(-1)) and np.allclose(p1, kf.P)
+    consider = np.zeros(n, dtype=bool)
+    consider[3:5] = True
+    x2, p2 = schmidt_update(x, p, z, h, r, consider)
+    assert np.array_equal(x2[consider], x[consider])  # the estimate is held ...
+    held = np.ix_(consider, consider)
+    assert np.allclose(p2[held], p[held])  # ... and so is its σ
+    # a suboptimal gain never claims more than the optimal one
+    assert np.all(np.linalg.eigvalsh(p2 - p1) > -1e-12)
+    assert np.trace(p2) > np.trace(p1)

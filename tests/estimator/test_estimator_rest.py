@@ -41,8 +41,26 @@ def test_servo_held_platform_with_small_drift_is_not_rest() -> None:
 
 
 def test_true_rest_with_resolved_drift_is_rest() -> None:
-    drift = np.array([1.5e-3, -1.0e-3, 2.0e-4])  # well above the window's resolution
+    drift = np.array([1.5e-3, -1.0e-3, 6.0e-4])  # every axis well above the window's resolution
     win = _window(EARTH + drift)
     assert _at_rest(win, drift, servo=True)
     # and a servo-held platform with that drift fails the rest hypothesis itself
     assert not _at_rest(_window(EARTH), drift, servo=True)
+
+
+def test_platform_against_a_gimbal_stop_is_not_rest() -> None:
+    # the roll gimbal at its stop holds the X axis still (its gyro reads Earth rate + drift),
+    # while the servo still nulls Y and Z to the Earth rate and the platform turns about them
+    # at their drift: one axis rejecting the servo hypothesis is not enough (static seed 4)
+    drift = np.array([1.3e-3, 2.0e-4, -1.0e-4])  # Y and Z below the window's resolution
+    gyro = EARTH + np.array([drift[0], 0.0, 0.0])
+    assert not _at_rest(_window(gyro), drift, servo=True)
+
+
+def test_rest_uses_only_the_axes_that_reject_the_servo_hypothesis() -> None:
+    # a turntable stop: really at rest, but the Z drift is below the window's resolution, so
+    # only X and Y may assert "gyro − Earth rate = drift"
+    drift = np.array([1.5e-3, -1.0e-3, 2.0e-4])
+    axes = _window(EARTH + drift).rest_axes(
+        EARTH + drift, np.full(3, 5e-5), SensorModel(), RATE_HZ, GRAVITY, True, servo_rate=EARTH)
+    assert axes.tolist() == [True, True, False]
