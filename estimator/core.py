@@ -35,6 +35,7 @@ __all__ = ["Estimate", "Estimator", "Blocks", "GRAVITY_M_S2", "euler_sigma"]
 FloatArray = NDArray[np.float64]
 
 GRAVITY_M_S2 = 9.80665
+_NO_GSENS = np.zeros((3, 3))
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,7 +99,8 @@ class Blocks:
     """Per-block views and summaries of one processing pass, ``nb`` blocks of ``K`` samples.
 
     Per sample ``(nb, K, ·)``: ``gyro`` rad/s, ``f`` centre specific force m/s², ``dt`` s,
-    ``valid`` (False on padding), and the integrals ``S, tau, C, A, B`` that give the
+    ``valid`` (False on padding), ``F`` (m/s·, ``Σ f Δt`` from the block start, for the
+    g-sensitivity), and the integrals ``S, tau, C, A, B`` that give the
     coning-compensated rotation vector for any constant drift ``β``:
     ``α'_k = S_k − β τ_k + C_k − ½ (A_k × β + β × B_k)``.
     Per block ``(nb, ·)``: ``f_mean``, ``f_std`` (m/s², RMS deviation inside the block),
@@ -110,6 +112,7 @@ class Blocks:
     f: FloatArray
     dt: FloatArray
     valid: NDArray[np.bool_]
+    F: FloatArray
     S: FloatArray
     tau: FloatArray
     C: FloatArray
@@ -214,11 +217,11 @@ class Estimator(ABC):
         self._started = False
         self._reset_filter()
 
-    def _block_drift(self, blocks: Blocks, b: int) -> FloatArray:
-        """Drift ``(3,)`` rad/s to remove from block ``b``'s gyros: by default the estimate left
-        by the previous block; a method whose drift depends on the block's own samples (the
-        g-sensitivity times its mean specific force) overrides it."""
-        return self._drift
+    def _drift_parts(self) -> tuple[FloatArray, FloatArray]:
+        """``(β (3,) rad/s, G (3, 3) rad/s per m/s²)``: the drift removed from the next
+        block's gyros is ``β + G f`` sample by sample (f the centre specific force). By default
+        the estimate left by the previous block and no g-sensitivity."""
+        return self._drift, _NO_GSENS
 
     def _reset_filter(self) -> None:  # noqa: B027 - optional hook, empty by default
         """Method state back to its initial values."""
@@ -353,7 +356,8 @@ class Estimator(ABC):
         else:
             pair_mean = np.full((nb, 3), np.nan)
         return Blocks(
-            gyro=g3, f=f3, dt=d2, valid=v2, S=S, tau=tau, C=C, A=A, B=B,
+            gyro=g3, f=f3, dt=d2, valid=v2, F=np.cumsum(f3 * d2[..., None], axis=1),
+            S=S, tau=tau, C=C, A=A, B=B,
             f_mean=f_mean, f_std=f_std, gyro_mean=gyro_mean, gyro_sq_mean=gyro_sq_mean,
             gyro_std=gyro_std, pair_mean=pair_mean, count=count, duration=tau[:, -1],
         )
@@ -366,6 +370,7 @@ class Estimator(ABC):
         q_start = np.empty((nb, 4))
         beta = np.empty((nb, 3))
         gain = np.empty((nb, 3, 3))
+        gsens = np.empty((nb, 3, 3))
         sigma = np.empty((nb, 3))
         earth = self.earth_rate_ref
         for b in range(nb):
@@ -375,17 +380,19 @@ class Estimator(ABC):
                 # a start from an incomplete first block is provisional: redone once it fills
                 self._started = bool(full)
             q_start[b] = self._q
-            beta[b] = self._block_drift(blocks, b)
+            beta[b], gsens[b] = self._drift_parts()
             gain[b] = self._gain
             sigma[b] = self._sigma
             if not full:
                 break  # the last, incomplete block: outputs only, kept as pending
             half = k // 2 - 1 if k > 1 else 0
             a_mat = self._gain
-            q_mid = self._propagate(self._q, a_mat @ blocks.alpha(b, half, beta[b]),
-                                    blocks.tau[b, half], earth)
-            q_end = self._propagate(self._q, a_mat @ blocks.alpha(b, k - 1, beta[b]),
-                                    blocks.tau[b, k - 1], earth)
+            q_mid = self._propagate(
+                self._q, a_mat @ (blocks.alpha(b, half, beta[b]) - gsens[b] @ blocks.F[b, half]),
+                blocks.tau[b, half], earth)
+            q_end = self._propagate(
+                self._q, a_mat @ (blocks.alpha(b, k - 1, beta[b]) - gsens[b] @ blocks.F[b, k - 1]),
+                blocks.tau[b, k - 1], earth)
             self._step(blocks, b, q_mid, q_end)
             self._q = self._q / math.sqrt(float(self._q @ self._q))
             self._blocks_done += 1
@@ -400,6 +407,11 @@ class Estimator(ABC):
             blocks.S - bb * blocks.tau[..., None] + blocks.C
             - 0.5 * (np.cross(blocks.A, bb) + np.cross(bb, blocks.B))
         )
+        with_g = bool(np.any(gsens))
+        if with_g:
+            # g-sensitivity G f removed sample by sample: −G ∫ f dt (first order; its coning
+            # cross terms are below 1e-8 rad per block)
+            alpha = alpha - np.einsum("bij,bkj->bki", gsens, blocks.F)
         # scale/misalignment correction A (≈ I): applied to the rotation vector, exact to first
         # order in A − I (the coning term rotates with it)
         if not np.allclose(gain, np.eye(3)):
@@ -412,8 +424,9 @@ class Estimator(ABC):
             e_q[..., 1:] = (-0.5 * earth) * blocks.tau[..., None]
             q = quat.multiply(e_q, q)
         q = quat.normalize(q.reshape(-1, 4)[:n])
-        rate = np.einsum("bij,bkj->bki", gain, blocks.gyro - bb).reshape(-1, 3)[:n]
-        drift = np.repeat(beta, k, axis=0)[:n]
+        removed = bb + np.einsum("bij,bkj->bki", gsens, blocks.f) if with_g else bb
+        rate = np.einsum("bij,bkj->bki", gain, blocks.gyro - removed).reshape(-1, 3)[:n]
+        drift = (np.broadcast_to(removed, blocks.gyro.shape).reshape(-1, 3)[:n]).copy()
         sig = np.repeat(sigma, k, axis=0)[:n]
         # pending: samples of the incomplete last block, re-run with the next chunk
         n_full = (n // k) * k

@@ -662,11 +662,10 @@ class StabplatEstimator(Estimator):
         """Estimated centre accelerometer bias ``(3,)`` m/s², platform frame."""
         return self._acc_bias.copy()
 
-    def _block_drift(self, blocks: Blocks, b: int) -> FloatArray:
-        """Constant and Gauss-Markov drift plus the g-sensitivity times this block's own mean
-        specific force: the block integral of ``G f`` is exactly ``G f̄ Δt``, so vibration
-        from block to block is removed where it happens, not one block late."""
-        return self._bias + self._gm + self._gsens @ (blocks.f_mean[b] - self._acc_bias)
+    def _drift_parts(self) -> tuple[FloatArray, FloatArray]:
+        """Constant and Gauss-Markov drift, and the g-sensitivity, removed sample by sample as
+        ``Ĝ (f − â)``: vibration is removed where it happens, not one block late."""
+        return self._bias + self._gm - self._gsens @ self._acc_bias, self._gsens
 
     def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
         m = self.model
@@ -674,7 +673,9 @@ class StabplatEstimator(Estimator):
         n = max(int(blocks.count[b]), 1)
         six = bool(np.isfinite(blocks.pair_mean[b, 0]))
         r_mid = quat.to_matrix1(q_mid)
-        w_mean = self._gain @ (blocks.gyro_mean[b] - self._block_drift(blocks, b))
+        # the drift this block's integration removed (its own mean specific force)
+        removed = self._bias + self._gm + self._gsens @ (blocks.f_mean[b] - self._acc_bias)
+        w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
         f_plat = blocks.f_mean[b] - self._acc_bias
         phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_plat)
         self.kf.predict(F=phi, Q=qd)
