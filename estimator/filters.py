@@ -303,9 +303,9 @@ class RestWindow:
 
         ``expected_rate (3,)`` rad/s: Earth rate plus drift estimate, platform axes;
         ``drift_sigma (3,)`` rad/s its 1-σ. ``servo_rate (3,)`` rad/s: what the gyros of a
-        servo-held platform read (the Earth rate); given, an axis is used only if its mean rate
-        differs from it beyond 3 σ, and rest needs two such axes (a gimbal at its stop holds one
-        axis still while the servo keeps nulling, and turning, the others)."""
+        servo-held platform read (the Earth rate); given, rest also needs the mean rate to
+        differ from it beyond 3 σ in every axis (a gimbal at its stop holds one or two axes
+        while the servo keeps nulling, and turning, the others)."""
         none = np.zeros(3, dtype=bool)
         if len(self.f) < self.size:
             return none
@@ -333,10 +333,11 @@ class RestWindow:
         # read servo_rate and the platform turns at the (unseen) drift. Rest is believed only
         # if the window rejects that alternative too; when the drift is below what the window
         # resolves the two look alike and a zero-rate update would pull the drift estimate to
-        # zero (the static seed-5 failure, docs/estimator.md). Only the axes that reject it
-        # are used, and at least two must
+        # zero (the static seed-5 failure, docs/estimator.md). Every axis must reject it: at
+        # a gimbal stop (one or two axes held by it, the rest by the servo) the axes that do
+        # were seen to be not at rest either (static seeds 2 and 4)
         resolved = np.abs(mean_rate - servo_rate) >= limit
-        return resolved if int(resolved.sum()) >= 2 else none
+        return resolved if bool(resolved.all()) else none
 
 
 class _AlignedEstimator(Estimator):

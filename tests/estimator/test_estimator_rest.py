@@ -57,10 +57,11 @@ def test_platform_against_a_gimbal_stop_is_not_rest() -> None:
     assert not _at_rest(_window(gyro), drift, servo=True)
 
 
-def test_rest_uses_only_the_axes_that_reject_the_servo_hypothesis() -> None:
-    # a turntable stop: really at rest, but the Z drift is below the window's resolution, so
-    # only X and Y may assert "gyro − Earth rate = drift"
+def test_two_held_axes_are_not_rest_either() -> None:
+    # roll and pitch both at their stops: X and Y read Earth rate + drift, Z is still nulled
+    # by the servo; on static seed 2 the X and Y zero-rate rows this allowed drove the X drift
+    # 0.06 °/s off, so every axis must reject the servo hypothesis
     drift = np.array([1.5e-3, -1.0e-3, 2.0e-4])
-    axes = _window(EARTH + drift).rest_axes(
+    axes = _window(EARTH + np.array([drift[0], drift[1], 0.0])).rest_axes(
         EARTH + drift, np.full(3, 5e-5), SensorModel(), RATE_HZ, GRAVITY, True, servo_rate=EARTH)
-    assert axes.tolist() == [True, True, False]
+    assert not axes.any()
