@@ -502,9 +502,10 @@ class StabplatEstimator(Estimator):
         self.accel_corr_s = float(params.pop("accel_corr_s", 2.0))
         self.gravity_window_s = float(params.pop("gravity_window_s", 0.0))
         self.align_floor_deg = float(params.pop("align_floor_deg", 0.3))
-        # g-sensitivity states: the drift changes with the specific force as the platform
-        # tilts; without them the azimuth σ is overconfident (docs/estimator.md)
-        self.g_states = bool(params.pop("g_sensitivity_states", True))
+        # g-sensitivity: estimated (True) or, by default, Schmidt consider states about the
+        # specific force at the start, so σ carries the drift's change as the platform tilts
+        # (docs/estimator.md)
+        self.g_states = bool(params.pop("g_sensitivity_states", False))
         self.initial_tilt_sigma = math.radians(float(params.pop("initial_tilt_sigma_deg", 5.0)))
         if params:
             raise InputError(f"stabplat: unknown parameter(s) {sorted(params)}")
@@ -515,7 +516,7 @@ class StabplatEstimator(Estimator):
         # without g-sensitivity states its value at 1 g is one more constant bias
         g_bias = math.sqrt(3.0) * m.gyro_g_sensitivity * self.gravity
         bias0 = m.gyro_bias_sigma if self.g_states else math.hypot(m.gyro_bias_sigma, g_bias)
-        g_prior = m.gyro_g_sensitivity**2 if self.g_states else 0.0
+        g_prior = m.gyro_g_sensitivity**2
         mis = np.full((3, 3), m.gyro_misalignment_sigma**2)
         np.fill_diagonal(mis, m.gyro_scale_sigma**2)
         self.kf.P = np.diag(
@@ -532,6 +533,8 @@ class StabplatEstimator(Estimator):
         self._pair_bias = np.zeros(3)
         self._gsens = np.zeros((3, 3))
         self._f_last = np.array([0.0, 0.0, self.gravity])
+        # consider mode: b is the drift at this specific force, G acts on the change from it
+        self._f_ref = np.zeros(3) if self.g_states else np.array([0.0, 0.0, self.gravity])
         self._dm = np.zeros((3, 3))
         self._bias = np.zeros(3)
         self._gm = np.zeros(3)
@@ -555,6 +558,8 @@ class StabplatEstimator(Estimator):
         # platform turns too slowly to separate it from tilt
         self._consider_always = np.zeros(NX, dtype=bool)
         self._consider_always[33:36] = True
+        if not self.g_states:
+            self._consider_always[21:30] = True
         self._consider_acc = self._consider_always.copy()
         self._consider_acc[9:12] = True
 
@@ -565,6 +570,9 @@ class StabplatEstimator(Estimator):
         spread = math.atan2(float(blocks.f_std[b]) + abs(
             float(np.linalg.norm(blocks.f_mean[b])) - self.gravity), self.gravity)
         tilt0 = min(max(self.initial_tilt_sigma, spread), math.radians(60.0))
+        if not self.g_states:
+            f0 = blocks.f_mean[b]
+            self._f_ref = self.gravity * f0 / max(float(np.linalg.norm(f0)), 1e-9)
         self.kf.P[0, 0] = self.kf.P[1, 1] = tilt0**2
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
 
@@ -653,7 +661,8 @@ class StabplatEstimator(Estimator):
         """1-σ ``(3,)`` rad/s of the drift estimate (constant, Gauss-Markov and g-sensitivity
         at the last specific force)."""
         p = self.kf.P
-        j = np.hstack([np.eye(3), np.eye(3), np.kron(np.eye(3), self._f_last[None, :])])
+        j = np.hstack([np.eye(3), np.eye(3),
+                       np.kron(np.eye(3), (self._f_last - self._f_ref)[None, :])])
         idx = np.r_[3:9, 21:30]
         cov = j @ p[np.ix_(idx, idx)] @ j.T
         return np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -678,7 +687,8 @@ class StabplatEstimator(Estimator):
         removed = self._bias + self._gm + self._gsens @ (blocks.f_mean[b] - self._acc_bias)
         w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
         f_plat = blocks.f_mean[b] - self._acc_bias
-        phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_plat)
+        f_g = f_plat - self._f_ref  # what the G states multiply
+        phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_g)
         self.kf.predict(F=phi, Q=qd)
         self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
         self._f_last = f_plat
@@ -705,7 +715,7 @@ class StabplatEstimator(Estimator):
         if self._g_dt >= self.gravity_window_s - 1e-9:
             self._gravity_update(q_mid, six, z_rows, h_rows, r_diag, p)
 
-        kron_f = np.kron(np.eye(3), f_plat[None, :])  # ∂(G f)/∂vec(G)
+        kron_f = np.kron(np.eye(3), f_g[None, :])  # ∂(G f)/∂vec(G)
         # 2. zero-rate update at rest: gyro = Rᵀ ω_ie + drift (eq. 6 with ω_pb = 0)
         quiet = self.use_zero_rate and rest_detected(blocks, b, self.gravity, m, self.rate_hz)
         self._rest_window.push(quiet, blocks.f_mean[b], blocks.gyro_mean[b], dt)
