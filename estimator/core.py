@@ -36,6 +36,7 @@ __all__ = ["Estimate", "Estimator", "Blocks", "GRAVITY_M_S2", "euler_sigma"]
 FloatArray = NDArray[np.float64]
 
 GRAVITY_M_S2 = 9.80665
+_NO_GSENS = np.zeros((3, 3))
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,6 +218,12 @@ class Estimator(ABC):
         self._started = False
         self._reset_filter()
 
+    def _drift_parts(self) -> tuple[FloatArray, FloatArray]:
+        """``(β (3,) rad/s, G (3, 3) rad/s per m/s²)``: the drift removed from the next
+        block's gyros is ``β + G f`` sample by sample (f the centre specific force). By default
+        the estimate left by the previous block and no g-sensitivity."""
+        return self._drift, _NO_GSENS
+
     def _reset_filter(self) -> None:  # noqa: B027 - optional hook, empty by default
         """Method state back to its initial values."""
 
@@ -363,6 +370,7 @@ class Estimator(ABC):
         q_start = np.empty((nb, 4))
         beta = np.empty((nb, 3))
         gain = np.empty((nb, 3, 3))
+        gsens = np.empty((nb, 3, 3))
         sigma = np.empty((nb, 3))
         earth = self.earth_rate_ref
         for b in range(nb):
@@ -372,17 +380,19 @@ class Estimator(ABC):
                 # a start from an incomplete first block is provisional: redone once it fills
                 self._started = bool(full)
             q_start[b] = self._q
-            beta[b] = self._drift
+            beta[b], gsens[b] = self._drift_parts()
             gain[b] = self._gain
             sigma[b] = self._sigma
             if not full:
                 break  # the last, incomplete block: outputs only, kept as pending
             half = k // 2 - 1 if k > 1 else 0
             a_mat = self._gain
-            q_mid = self._propagate(self._q, a_mat @ blocks.alpha(b, half, self._drift),
-                                    blocks.tau[b, half], earth)
-            q_end = self._propagate(self._q, a_mat @ blocks.alpha(b, k - 1, self._drift),
-                                    blocks.tau[b, k - 1], earth)
+            q_mid = self._propagate(
+                self._q, a_mat @ (blocks.alpha(b, half, beta[b]) - gsens[b] @ blocks.F[b, half]),
+                blocks.tau[b, half], earth)
+            q_end = self._propagate(
+                self._q, a_mat @ (blocks.alpha(b, k - 1, beta[b]) - gsens[b] @ blocks.F[b, k - 1]),
+                blocks.tau[b, k - 1], earth)
             self._step(blocks, b, q_mid, q_end)
             self._q = self._q / math.sqrt(float(self._q @ self._q))
             self._blocks_done += 1
@@ -392,7 +402,9 @@ class Estimator(ABC):
                 self._drift = np.zeros(3)
                 self._gain = np.eye(3)
         # Per-sample outputs of every block (_kernels.sample_outputs): the rotation vector
-        # α' = S − β τ + C − ½ (A × β + β × B) with the block's drift β, the scale/misalignment
+        # α' = S − β τ + C − ½ (A × β + β × B) − G ∫f dt with the block's drift β and
+        # g-sensitivity G (removed sample by sample, first order: its coning cross terms are
+        # below 1e-8 rad per block), the scale/misalignment
         # correction A (≈ I) applied to it (exact to first order in A − I: the coning term
         # rotates with it), q = exp(−ω_ie τ) ⊗ q_start ⊗ exp(α'), exp(−ω_ie τ) to first order
         # (ω_ie τ < 1e-5 rad: exact to 1e-11 rad), and the gimbal angles of q.
@@ -400,9 +412,8 @@ class Estimator(ABC):
         euler_rad = np.empty((n, 3))
         rate = np.empty((n, 3))
         drift = np.empty((n, 3))
-        no_g = np.zeros((nb, 3, 3))
         sample_outputs(blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B,
-                       blocks.gyro, beta, gain, no_g, blocks.F, blocks.f, q_start,
+                       blocks.gyro, beta, gain, gsens, blocks.F, blocks.f, q_start,
                        np.ascontiguousarray(earth, dtype=np.float64), n, q, euler_rad, rate,
                        drift)
         sig = np.repeat(sigma, k, axis=0)[:n]

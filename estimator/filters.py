@@ -42,6 +42,8 @@ __all__ = [
     "rest_detected",
     "RestWindow",
     "skew",
+    "schmidt_update",
+    "bias_excitation_rate",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -61,7 +63,9 @@ class SensorModel:
     axis misalignment after nominal calibration (0.5 %, 1 mrad); ``gyro_g_sensitivity``
     (rad/s per m/s²), 1-σ of each of the nine g-sensitivity terms (±0.05 °/s/g uniform);
     ``pair_bias_sigma`` rad²/s², the bias of each pair term ``Δa/(2L)`` (5 mg sensor biases and
-    0.5 % scale mismatch against 1 g, over 2 L = 0.2 m), ``pair_bias_walk`` rad²/s²/√s.
+    0.5 % scale mismatch against 1 g, over 2 L = 0.2 m), ``pair_bias_walk`` rad²/s²/√s,
+    ``pair_scale_sigma``, the scale error of each pair term (the mean of its two sensors'
+    0.5 % scale errors: a constant of the unit, not noise).
     Accelerometers: ``acc_noise`` m/s²/√Hz per sensor (300 µg/√Hz), ``acc_sample_noise`` m/s²
     per sample per sensor (ADC: 0.27 m/s² per code); ``acc_bias_sigma`` m/s² per axis of the
     centre triad (5 mg per sensor halved by the pair average, plus 1 mrad axis tilts);
@@ -81,6 +85,7 @@ class SensorModel:
     gyro_g_sensitivity: float = math.radians(0.05) / 9.80665 / math.sqrt(3.0)
     pair_bias_sigma: float = 0.5
     pair_bias_walk: float = 0.01
+    pair_scale_sigma: float = 0.005 / math.sqrt(2.0)
     acc_noise: float = 300e-6 * 9.80665
     acc_sample_noise: float = 0.285
     acc_bias_sigma: float = 0.036
@@ -105,7 +110,7 @@ def skew(v: FloatArray) -> FloatArray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-NX = 33  # error-state size: φ, b, m, a, vec(δM), vec(G), pair-term biases
+NX = 36  # error-state size: φ, b, m, a, vec(δM), vec(G), pair-term biases and scales
 
 
 def drift_dynamics(
@@ -117,7 +122,7 @@ def drift_dynamics(
     rate: FloatArray | None = None,
     specific_force: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Discrete transition ``Φ (30, 30)`` and process noise ``Q (30, 30)`` over ``duration`` s.
+    """Discrete transition ``Φ (NX, NX)`` and process noise ``Q (NX, NX)`` over ``duration`` s.
 
     Error state ``x = [φ (ENU, rad), b (rad/s), m (rad/s), a (m/s²), vec(δM), vec(G)]``:
     attitude error (``R_true = (I + [φ×]) R``), the random-constant and Gauss-Markov parts of
@@ -155,10 +160,50 @@ def drift_dynamics(
     return phi, q
 
 
+def schmidt_update(
+    x: FloatArray,
+    p: FloatArray,
+    z: FloatArray,
+    h: FloatArray,
+    r: FloatArray,
+    consider: NDArray[np.bool_] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Kalman update with Schmidt *consider* states, Joseph form: ``(x (n,), P (n, n))``.
+
+    ``z (k,)``, ``H (k, n)``, ``R (k, k)``; ``consider (n,)`` marks the states whose estimate is
+    held (their rows of the gain are zero) while their uncertainty and its correlations stay
+    in P and so still widen the innovation covariance and the other states' σ. The Joseph form
+    ``P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` is exact for any gain, so P stays the covariance
+    of the actual error; with no consider state this is the ordinary optimal update.
+    """
+    ph = p @ h.T
+    s = h @ ph + r
+    k = np.linalg.solve(s, ph.T).T  # K = P Hᵀ S⁻¹ (S symmetric)
+    if consider is not None:
+        k[consider] = 0.0
+    x_new = x + k @ (z - h @ x)
+    ikh = np.eye(len(x)) - k @ h
+    p_new = ikh @ p @ ikh.T + k @ r @ k.T
+    return x_new, 0.5 * (p_new + p_new.T)
+
+
+def bias_excitation_rate(model: SensorModel, gravity: float) -> float:
+    """Rotation rate, rad/s, above which the centre accelerometer bias is worth learning.
+
+    The bias enters the gravity direction rotated into ENU, ``R a / g``; it is told apart from
+    a tilt error only by how ``R a`` moves as the platform turns: over one Gauss-Markov
+    correlation time τ that is ``ω τ σ_a / g``. In the same time the unresolved drift moves
+    the tilt by about ``σ_m τ``. The rotation separates the two only when the first exceeds
+    the second: ``ω > σ_m g / σ_a`` (1.4 °/s for this board). Below it (a servo-held platform
+    drifting at 0.1 °/s, a stabilised ship) the bias is a consider state.
+    """
+    return model.gyro_gm_sigma * gravity / model.acc_bias_sigma
+
+
 def gravity_measurement(
     f_mean: FloatArray, q_mid: FloatArray, gravity: float
 ) -> tuple[FloatArray, FloatArray, float]:
-    """Gravity-direction measurement: ``z (2,)``, ``H (2, 21)``, and ``|f|`` m/s².
+    """Gravity-direction measurement: ``z (2,)``, ``H (2, NX)``, and ``|f|`` m/s².
 
     ``R f/|f| ≈ e_z + e_z × φ + R a/g`` for a small ENU error φ and accelerometer bias ``a``,
     so the horizontal components are ``z = (−φ_y, φ_x) + (R a)_{x,y} / g`` (eq. 1 in error
@@ -240,10 +285,30 @@ class RestWindow:
         six: bool,
         servo_rate: FloatArray | None = None,
     ) -> bool:
-        """``servo_rate (3,)`` rad/s: what the gyros of a servo-held platform read (the Earth
-        rate); given, rest also needs the mean rate to differ from it beyond 3 σ."""
+        """Whether any axis is believed at rest (:meth:`rest_axes`)."""
+        return bool(np.any(self.rest_axes(expected_rate, drift_sigma, model, rate_hz, gravity,
+                                          six, servo_rate)))
+
+    def rest_axes(
+        self,
+        expected_rate: FloatArray,
+        drift_sigma: FloatArray,
+        model: SensorModel,
+        rate_hz: float,
+        gravity: float,
+        six: bool,
+        servo_rate: FloatArray | None = None,
+    ) -> NDArray[np.bool_]:
+        """Platform axes ``(3,)`` whose zero-rate measurement may be used (all False: no rest).
+
+        ``expected_rate (3,)`` rad/s: Earth rate plus drift estimate, platform axes;
+        ``drift_sigma (3,)`` rad/s its 1-σ. ``servo_rate (3,)`` rad/s: what the gyros of a
+        servo-held platform read (the Earth rate); given, rest also needs the mean rate to
+        differ from it beyond 3 σ in every axis (a gimbal at its stop holds one or two axes
+        while the servo keeps nulling, and turning, the others)."""
+        none = np.zeros(3, dtype=bool)
         if len(self.f) < self.size:
-            return False
+            return none
         t = np.asarray(self.t)
         f = np.asarray(self.f)
         dur = np.asarray(self.dur)
@@ -255,21 +320,24 @@ class RestWindow:
         block_sigma = a_sample / np.sqrt(np.maximum(n_per_block, 1.0))
         slope_sigma = math.sqrt(float(np.sum(tc * tc * block_sigma**2))) / sxx
         if np.any(np.abs(slope) > 3.0 * slope_sigma + 1e-4 * gravity):
-            return False
+            return none
         total = float(dur.sum())
         mean_rate = (np.asarray(self.g) * dur[:, None]).sum(axis=0) / total
         noise = model.arw(rate_hz) / math.sqrt(total)
         limit = 3.0 * np.sqrt(noise**2 + drift_sigma**2)
         if not np.all(np.abs(mean_rate - expected_rate) < limit):
-            return False
+            return none
         if servo_rate is None:
-            return True
+            return np.ones(3, dtype=bool)
         # the alternative: a servo-held platform nulls its gyros to the Earth rate, so they
         # read servo_rate and the platform turns at the (unseen) drift. Rest is believed only
         # if the window rejects that alternative too; when the drift is below what the window
         # resolves the two look alike and a zero-rate update would pull the drift estimate to
-        # zero (the static seed-5 failure, docs/estimator.md)
-        return bool(np.any(np.abs(mean_rate - servo_rate) >= limit))
+        # zero (the static seed-5 failure, docs/estimator.md). Every axis must reject it: at
+        # a gimbal stop (one or two axes held by it, the rest by the servo) the axes that do
+        # were seen to be not at rest either (static seeds 2 and 4)
+        resolved = np.abs(mean_rate - servo_rate) >= limit
+        return resolved if bool(resolved.all()) else none
 
 
 class _AlignedEstimator(Estimator):
@@ -434,7 +502,9 @@ class StabplatEstimator(Estimator):
         self.accel_corr_s = float(params.pop("accel_corr_s", 2.0))
         self.gravity_window_s = float(params.pop("gravity_window_s", 0.0))
         self.align_floor_deg = float(params.pop("align_floor_deg", 0.3))
-        # g-sensitivity states: principled, but in our runs they cost more than they gave
+        # g-sensitivity: estimated (True) or, by default, Schmidt consider states about the
+        # specific force at the start, so σ carries the drift's change as the platform tilts
+        # (docs/estimator.md)
         self.g_states = bool(params.pop("g_sensitivity_states", False))
         self.initial_tilt_sigma = math.radians(float(params.pop("initial_tilt_sigma_deg", 5.0)))
         if params:
@@ -446,7 +516,7 @@ class StabplatEstimator(Estimator):
         # without g-sensitivity states its value at 1 g is one more constant bias
         g_bias = math.sqrt(3.0) * m.gyro_g_sensitivity * self.gravity
         bias0 = m.gyro_bias_sigma if self.g_states else math.hypot(m.gyro_bias_sigma, g_bias)
-        g_prior = m.gyro_g_sensitivity**2 if self.g_states else 0.0
+        g_prior = m.gyro_g_sensitivity**2
         mis = np.full((3, 3), m.gyro_misalignment_sigma**2)
         np.fill_diagonal(mis, m.gyro_scale_sigma**2)
         self.kf.P = np.diag(
@@ -458,10 +528,13 @@ class StabplatEstimator(Estimator):
             + list(mis.reshape(-1))
             + [g_prior] * 9
             + [m.pair_bias_sigma**2] * 3
+            + [m.pair_scale_sigma**2] * 3
         )
         self._pair_bias = np.zeros(3)
         self._gsens = np.zeros((3, 3))
         self._f_last = np.array([0.0, 0.0, self.gravity])
+        # consider mode: b is the drift at this specific force, G acts on the change from it
+        self._f_ref = np.zeros(3) if self.g_states else np.array([0.0, 0.0, self.gravity])
         self._dm = np.zeros((3, 3))
         self._bias = np.zeros(3)
         self._gm = np.zeros(3)
@@ -479,6 +552,16 @@ class StabplatEstimator(Estimator):
         self._align_count = 0
         self._align_blocks = 0
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
+        self._excitation_rate = bias_excitation_rate(m, self.gravity)
+        # the pair-term scales are never told apart from the gyro scale (both scale the same
+        # squares), so they are always consider states; the accelerometer bias only when the
+        # platform turns too slowly to separate it from tilt
+        self._consider_always = np.zeros(NX, dtype=bool)
+        self._consider_always[33:36] = True
+        if not self.g_states:
+            self._consider_always[21:30] = True
+        self._consider_acc = self._consider_always.copy()
+        self._consider_acc[9:12] = True
 
     def _start(self, blocks: Blocks, b: int) -> None:
         super()._start(blocks, b)
@@ -487,6 +570,9 @@ class StabplatEstimator(Estimator):
         spread = math.atan2(float(blocks.f_std[b]) + abs(
             float(np.linalg.norm(blocks.f_mean[b])) - self.gravity), self.gravity)
         tilt0 = min(max(self.initial_tilt_sigma, spread), math.radians(60.0))
+        if not self.g_states:
+            f0 = blocks.f_mean[b]
+            self._f_ref = self.gravity * f0 / max(float(np.linalg.norm(f0)), 1e-9)
         self.kf.P[0, 0] = self.kf.P[1, 1] = tilt0**2
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
 
@@ -575,7 +661,8 @@ class StabplatEstimator(Estimator):
         """1-σ ``(3,)`` rad/s of the drift estimate (constant, Gauss-Markov and g-sensitivity
         at the last specific force)."""
         p = self.kf.P
-        j = np.hstack([np.eye(3), np.eye(3), np.kron(np.eye(3), self._f_last[None, :])])
+        j = np.hstack([np.eye(3), np.eye(3),
+                       np.kron(np.eye(3), (self._f_last - self._f_ref)[None, :])])
         idx = np.r_[3:9, 21:30]
         cov = j @ p[np.ix_(idx, idx)] @ j.T
         return np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -585,15 +672,23 @@ class StabplatEstimator(Estimator):
         """Estimated centre accelerometer bias ``(3,)`` m/s², platform frame."""
         return self._acc_bias.copy()
 
+    def _drift_parts(self) -> tuple[FloatArray, FloatArray]:
+        """Constant and Gauss-Markov drift, and the g-sensitivity, removed sample by sample as
+        ``Ĝ (f − â)``: vibration is removed where it happens, not one block late."""
+        return self._bias + self._gm - self._gsens @ self._acc_bias, self._gsens
+
     def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
         m = self.model
         dt = float(blocks.duration[b])
         n = max(int(blocks.count[b]), 1)
         six = bool(np.isfinite(blocks.pair_mean[b, 0]))
         r_mid = quat.to_matrix1(q_mid)
-        w_mean = self._gain @ (blocks.gyro_mean[b] - self._drift)
+        # the drift this block's integration removed (its own mean specific force)
+        removed = self._bias + self._gm + self._gsens @ (blocks.f_mean[b] - self._acc_bias)
+        w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
         f_plat = blocks.f_mean[b] - self._acc_bias
-        phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_plat)
+        f_g = f_plat - self._f_ref  # what the G states multiply
+        phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_g)
         self.kf.predict(F=phi, Q=qd)
         self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
         self._f_last = f_plat
@@ -620,7 +715,7 @@ class StabplatEstimator(Estimator):
         if self._g_dt >= self.gravity_window_s - 1e-9:
             self._gravity_update(q_mid, six, z_rows, h_rows, r_diag, p)
 
-        kron_f = np.kron(np.eye(3), f_plat[None, :])  # ∂(G f)/∂vec(G)
+        kron_f = np.kron(np.eye(3), f_g[None, :])  # ∂(G f)/∂vec(G)
         # 2. zero-rate update at rest: gyro = Rᵀ ω_ie + drift (eq. 6 with ω_pb = 0)
         quiet = self.use_zero_rate and rest_detected(blocks, b, self.gravity, m, self.rate_hz)
         self._rest_window.push(quiet, blocks.f_mean[b], blocks.gyro_mean[b], dt)
@@ -632,13 +727,13 @@ class StabplatEstimator(Estimator):
         # rest is only believed once gravity has pinned the horizontal drift: a servo-held
         # platform then shows gyro − Earth rate ≈ 0 ≠ drift and fails the window's rate test
         horizontal_known = max(cov_ref[0, 0], cov_ref[1, 1]) < self.rest_drift_sigma**2
+        axes = np.zeros(3, dtype=bool)
         if quiet and horizontal_known:
-            self.rest = self._rest_window.at_rest(
+            axes = self._rest_window.rest_axes(
                 r_t @ self.earth_rate_ref + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
                 m, self.rate_hz, self.gravity, six, servo_rate=r_t @ self.earth_rate_ref,
             )
-        else:
-            self.rest = False
+        self.rest = bool(np.any(axes))
         if self.rest:
             self.rest_blocks += 1
             hz = np.zeros((3, NX))
@@ -646,9 +741,10 @@ class StabplatEstimator(Estimator):
             hz[:, 3:6] = np.eye(3)
             hz[:, 6:9] = np.eye(3)
             hz[:, 21:30] = kron_f
-            z_rows.append(blocks.gyro_mean[b] - (r_t @ self.earth_rate_ref + drift_now))
-            h_rows.append(hz)
-            r_diag += [m.arw(self.rate_hz) ** 2 / dt] * 3
+            z_rest = blocks.gyro_mean[b] - (r_t @ self.earth_rate_ref + drift_now)
+            z_rows.append(z_rest[axes])
+            h_rows.append(hz[axes])
+            r_diag += [m.arw(self.rate_hz) ** 2 / dt] * int(axes.sum())
 
         # 3. squared-rate consistency of the pair differences (eq. 2, corrected eq. 3):
         # s_i = Σ_{j≠i} ω_j² + p_i with the pair-term bias p_i calibrated whenever the rates
@@ -671,12 +767,14 @@ class StabplatEstimator(Estimator):
             # true rate ≈ (I − δM) w: ∂s_i/∂δM_jk = −2 w_j w_k for j ≠ i
             hz[:, 12:21] = (jac[:, :, None] * w[None, None, :]).reshape(3, 9)
             hz[:, 30:33] = np.eye(3)
+            # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
+            hz[:, 33:36] = np.diag(pred - self._pair_bias)
             s_sigma = math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / (2.0 * self.lever_arm_m)
-            # the accelerometers' own scale errors (0.5 % each) scale s (0.36 % for a pair's
-            # mean) and turn a varying specific force into a pair difference (0.71 % of it):
+            # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
+            # k) and turn a varying specific force into a pair difference (0.71 % of it):
             # in vibration of several g that swamps the squares
             vib = math.sqrt(2.0) * 5e-3 * float(blocks.f_std[b]) / (2.0 * self.lever_arm_m)
-            r_s = s_sigma**2 / n + (0.0036 * (pred - self._pair_bias)) ** 2 + vib**2
+            r_s = s_sigma**2 / n + vib**2
             innov = blocks.pair_mean[b] - pred
             s_cov = np.diag(hz @ p @ hz.T) + r_s
             d2 = innov**2 / s_cov
@@ -691,10 +789,14 @@ class StabplatEstimator(Estimator):
             self._drift = self._bias + self._gm + self._gsens @ f_plat
             self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
             return
-        zz = np.concatenate(z_rows).reshape(-1, 1)
+        zz = np.concatenate(z_rows)
         hh = np.vstack(h_rows)
-        self.kf.update(zz, R=np.diag(r_diag), H=hh)
-        x = self.kf.x.reshape(-1)
+        # the accelerometer bias is learnt only while the platform turns fast enough to tell
+        # it from a tilt error (bias_excitation_rate); otherwise it is a consider state
+        turning = float(np.linalg.norm(w_mean - r_t @ self.earth_rate_ref))
+        consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
+        x, self.kf.P = schmidt_update(
+            self.kf.x.reshape(-1), self.kf.P, zz, hh, np.diag(r_diag), consider)
         self._q = quat.multiply1(quat.exp_map1(x[0:3]), q_end)
         self._bias = self._bias + x[3:6]
         self._gm = self._gm + x[6:9]
@@ -705,6 +807,4 @@ class StabplatEstimator(Estimator):
         self._gain = np.asarray(np.linalg.inv(np.eye(3) + self._dm), dtype=np.float64)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
-        p = self.kf.P
-        self.kf.P = 0.5 * (p + p.T)
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])

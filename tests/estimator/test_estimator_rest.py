@@ -41,8 +41,27 @@ def test_servo_held_platform_with_small_drift_is_not_rest() -> None:
 
 
 def test_true_rest_with_resolved_drift_is_rest() -> None:
-    drift = np.array([1.5e-3, -1.0e-3, 2.0e-4])  # well above the window's resolution
+    drift = np.array([1.5e-3, -1.0e-3, 6.0e-4])  # every axis well above the window's resolution
     win = _window(EARTH + drift)
     assert _at_rest(win, drift, servo=True)
     # and a servo-held platform with that drift fails the rest hypothesis itself
     assert not _at_rest(_window(EARTH), drift, servo=True)
+
+
+def test_platform_against_a_gimbal_stop_is_not_rest() -> None:
+    # the roll gimbal at its stop holds the X axis still (its gyro reads Earth rate + drift),
+    # while the servo still nulls Y and Z to the Earth rate and the platform turns about them
+    # at their drift: one axis rejecting the servo hypothesis is not enough (static seed 4)
+    drift = np.array([1.3e-3, 2.0e-4, -1.0e-4])  # Y and Z below the window's resolution
+    gyro = EARTH + np.array([drift[0], 0.0, 0.0])
+    assert not _at_rest(_window(gyro), drift, servo=True)
+
+
+def test_two_held_axes_are_not_rest_either() -> None:
+    # roll and pitch both at their stops: X and Y read Earth rate + drift, Z is still nulled
+    # by the servo; on static seed 2 the X and Y zero-rate rows this allowed drove the X drift
+    # 0.06 °/s off, so every axis must reject the servo hypothesis
+    drift = np.array([1.5e-3, -1.0e-3, 2.0e-4])
+    axes = _window(EARTH + np.array([drift[0], drift[1], 0.0])).rest_axes(
+        EARTH + drift, np.full(3, 5e-5), SensorModel(), RATE_HZ, GRAVITY, True, servo_rate=EARTH)
+    assert not axes.any()
