@@ -217,7 +217,12 @@ class ZenohBridge:
                 self.listener.submit(("drift", batch))
             return
         if self.gateway.settings.publish.imu:
-            self._put_imu(batch)
+            try:
+                self._put_imu(batch)
+            except Exception:  # a bug here must not cost the pipeline its batch
+                self.put_errors["imu"] += 1
+                if self.put_errors["imu"] <= 3:
+                    log.exception("encoding an imu message failed")
         if self._servo_every.due(now):
             self.listener.submit(("servo", batch))
 

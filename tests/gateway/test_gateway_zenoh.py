@@ -144,3 +144,22 @@ def test_one_subscriber_sees_every_gateway(tmp_path: Path) -> None:
         )  # fmt: skip
     devices = {json.loads(line)["device"] for line in proc.stdout.splitlines()}
     assert devices == {"a", "b"}, proc.stderr
+
+
+def test_a_failing_imu_encoder_costs_the_pipeline_nothing(
+    gateway: Gateway, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """imu goes out on the reader thread; an error there is counted, and the samples still
+    reach the estimator and the other publishers."""
+    import gateway.zenoh_bridge as bridge
+
+    def broken(*args: object) -> bytes:
+        raise RuntimeError("encoder bug")
+
+    monkeypatch.setattr(bridge, "encode_imu", broken)
+    before = gateway.pipeline.counters.estimates
+    wait_for(lambda: gateway.zenoh.put_errors["imu"] >= 5, timeout=10.0)
+    wait_for(lambda: gateway.pipeline.counters.estimates >= before + 5, timeout=10.0)
+    assert gateway.pipeline.counters.estimator_errors == 0
+    published = gateway.zenoh.published["attitude"]
+    wait_for(lambda: gateway.zenoh.published["attitude"] > published, timeout=10.0)
