@@ -182,7 +182,9 @@ class Estimator(ABC):
         self.initial_azimuth = math.radians(initial_azimuth_deg)
         self.initial_azimuth_sigma = math.radians(initial_azimuth_sigma_deg)
         self.gravity = float(gravity_m_s2)
-        self.earth_rate_ref = earth_rate_enu(latitude_deg) if earth_rate else np.zeros(3)
+        # contiguous float64 (3,): handed to the jitted output loop as it is
+        self.earth_rate_ref = np.ascontiguousarray(
+            earth_rate_enu(latitude_deg) if earth_rate else np.zeros(3), dtype=np.float64)
         self._configure(**params)
         self.reset()
 
@@ -414,8 +416,7 @@ class Estimator(ABC):
         drift = np.empty((n, 3))
         sample_outputs(blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B,
                        blocks.gyro, beta, gain, gsens, blocks.F, blocks.f, q_start,
-                       np.ascontiguousarray(earth, dtype=np.float64), n, q, euler_rad, rate,
-                       drift)
+                       earth, n, q, euler_rad, rate, drift)
         sig = np.repeat(sigma, k, axis=0)[:n]
         # pending: samples of the incomplete last block, re-run with the next chunk
         n_full = (n // k) * k

@@ -5,10 +5,11 @@ into a :class:`Batch` and handed to every listener at once (``estimate is None``
 lowest latency); the samples also collect until ``update_samples`` of them are there, then the
 estimator runs on the block and a second :class:`Batch` with the block and its ``estimate``
 goes to the listeners. Calling the estimator per block rather than per 2 ms frame keeps its
-per-call overhead (most of its cost) at a few percent of a core. Listeners
-(:class:`QueuedListener`) take batches into their own bounded queue without blocking; a full
-queue drops its oldest batch and counts it. So drops happen only downstream of the estimator,
-and the reader waits on nothing but the link and the (vectorised) estimator. Acks, status and
+per-call overhead (most of its cost) at a few percent of a core. A listener takes a batch
+without blocking: most (:class:`QueuedListener`) into their own bounded queue, where a full
+queue drops its oldest item and counts it; the Zenoh bridge puts ``imu`` at once (a put that
+never waits) and queues the rest. So drops happen only downstream of the estimator, and the
+reader waits on nothing but the link and the (jitted) estimator. Acks, status and
 parameter reports go to their handlers, which must not block either.
 
 This module holds no decoding logic (the protocol decoder does that) and does no networking.
