@@ -30,6 +30,8 @@ from typing import Any, Generic, Protocol, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from gateway import _kernels
+from gateway._kernels import FrameCalibrator, unpack_telemetry
 from gateway.timesync import ClockEstimate, TickClock, TickUnwrapper
 from gateway.transports import Link
 from protocol import Decoder, raw
@@ -271,8 +273,9 @@ class Pipeline:
         on_connect: Callable[[], None] | None = None,
     ) -> None:
         self.link = link
-        self.decoder = Decoder()
+        self.decoder = Decoder(unpack=unpack_telemetry)  # the jitted twin of the numpy unpacker
         self.calibration = calibration
+        self._calibrate = FrameCalibrator(calibration)
         self._estimator_factory = estimator_factory
         self.sample_rate_hz = sample_rate_hz
         self.estimator: EstimatorLike = estimator_factory(sample_rate_hz)
@@ -320,9 +323,25 @@ class Pipeline:
     # --- lifecycle --------------------------------------------------------------------------
 
     def start(self) -> None:
+        self._warm_up()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="stabplat-reader", daemon=True)
         self._thread.start()
+
+    def _warm_up(self) -> None:
+        """Run every jitted kernel of the reader's path once before the first frame: the
+        decoder's and calibration's, and the estimator's on a still second of samples (its
+        own fresh instance, thrown away)."""
+        started = time.perf_counter()
+        try:
+            _kernels.warm_up()
+            n = int(self.sample_rate_hz) + 1
+            t = np.arange(1, n + 1) / self.sample_rate_hz
+            acc = np.tile([0.0, 0.0, 0.0, 0.0, 9.81, 9.81], (n, 1))
+            self._estimator_factory(self.sample_rate_hz).update(t, np.zeros((n, 3)), acc)
+        except Exception:  # a warm-up is an optimisation: the live path reports real errors
+            log.exception("warming up the jitted kernels failed")
+        log.debug("kernels warm in %.2f s", time.perf_counter() - started)
 
     def stop(self) -> None:
         self._stop.set()
@@ -382,6 +401,7 @@ class Pipeline:
             pending, self._pending_config = self._pending_config, None
         if pending is not None:
             self.calibration, self._estimator_factory = pending
+            self._calibrate = FrameCalibrator(self.calibration)
             self.estimator = self._estimator_factory(self.sample_rate_hz)
             self.counters.estimator_resets += 1
 
@@ -423,10 +443,8 @@ class Pipeline:
         t_board = ticks.astype(np.float64) / raw.BOARD_TICK_HZ
         # Only the newest frame of a read bounds the transit delay; older ones were waiting.
         clock = self.clock.observe(float(t_board[-1]), arrival)
-        gyro = self.calibration.gyro_si(samples["gyro"])
-        acc = self.calibration.acc_si(samples["acc"])
-        gimbal = self.calibration.encoder_rad(samples["encoder"])
-        motor = raw.motor_fraction(samples["motor"])
+        # Calibration.gyro_si, acc_si, encoder_rad and raw.motor_fraction in one jitted pass
+        gyro, acc, gimbal, motor = self._calibrate(samples)
         batch = Batch(
             t_board_s=t_board,
             gyro=gyro,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import binascii
 import struct
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -35,7 +36,7 @@ from protocol.wire import (
     unpack_telemetry,
 )
 
-__all__ = ["Decoder", "DecoderStats", "Encoder", "encode_frame"]
+__all__ = ["Decoder", "DecoderStats", "Encoder", "TelemetryUnpacker", "encode_frame"]
 
 _HEADER = struct.Struct("<BBHH")  # after the sync: version, type, seq, length
 _CRC = struct.Struct("<H")
@@ -47,6 +48,9 @@ _TELEMETRY = int(MsgType.TELEMETRY)
 _new_telemetry = object.__new__
 _set_samples = vars(Telemetry)["samples"].__set__
 _set_seq = vars(Telemetry)["seq"].__set__
+
+# unpack(buffer, frames, batch, offset, stride) -> (frames, batch) SAMPLE_DTYPE, read-only
+TelemetryUnpacker = Callable[[bytes, int, int, int, int], npt.NDArray[np.void]]
 
 
 def encode_frame(msg: Message, seq: int) -> bytes:
@@ -138,13 +142,25 @@ class Decoder:
     carry the frame's seq; telemetry samples are read-only views. With `report_rejected=True`
     (the board side) frames with a good CRC that cannot be decoded come back as `Rejected`, so
     each command can be NACKed; otherwise they are only counted.
+
+    `unpack` turns runs of telemetry payloads into samples; by default `wire.unpack_telemetry`
+    (numpy). A host that decodes 500 frames a second may pass a compiled equivalent with the
+    same signature and results (the gateway does: `gateway/_kernels.py`); framing, CRC and
+    sequence checks stay here either way.
     """
 
-    __slots__ = ("_buf", "_last_seq", "_max_payload", "_report_rejected", "stats")
+    __slots__ = ("_buf", "_last_seq", "_max_payload", "_report_rejected", "_unpack", "stats")
 
-    def __init__(self, *, report_rejected: bool = False, max_payload: int = MAX_PAYLOAD) -> None:
+    def __init__(
+        self,
+        *,
+        report_rejected: bool = False,
+        max_payload: int = MAX_PAYLOAD,
+        unpack: TelemetryUnpacker = unpack_telemetry,
+    ) -> None:
         if not 0 < max_payload <= MAX_PAYLOAD:
             raise ValueError(f"max_payload must be in 1..{MAX_PAYLOAD}")
+        self._unpack = unpack
         self._buf = b""
         self._last_seq: int | None = None
         self._report_rejected = report_rejected
@@ -274,12 +290,12 @@ class Decoder:
         stats.frames_ok += len(messages) - (len(rejected) if self._report_rejected else 0)
         return messages  # type: ignore[return-value]
 
-    @staticmethod
     def _fill_telemetry(
-        buf: bytes, frames: list[tuple[int, int, int, int]], out: list[Message | None]
+        self, buf: bytes, frames: list[tuple[int, int, int, int]], out: list[Message | None]
     ) -> None:
         """Unpack every telemetry frame of one feed at once (one numpy pass per run of
         frames with the same batch size) and put the messages in their places in `out`."""
+        unpack = self._unpack
         run_start = 0
         count = len(frames)
         while run_start < count:
@@ -293,10 +309,10 @@ class Decoder:
             first, last = run[0][2], run[-1][2]
             if last - first == (len(run) - 1) * framed:
                 # Back to back in the buffer (the usual case): read them where they are.
-                samples = unpack_telemetry(buf, len(run), batch, first, framed)
+                samples = unpack(buf, len(run), batch, first, framed)
             else:
                 blob = b"".join([buf[start : start + length] for _, _, start, _ in run])
-                samples = unpack_telemetry(blob, len(run), batch)
+                samples = unpack(blob, len(run), batch, 0, length)
             for (index, seq, _, _), batch_samples in zip(run, samples, strict=True):
                 msg = _new_telemetry(Telemetry)
                 _set_samples(msg, batch_samples)

@@ -1,0 +1,183 @@
+"""Jitted twins of the two per-frame numpy steps on the gateway's reader thread.
+
+At 5 kHz the board sends 500 telemetry frames a second, and the reader sleeps between them,
+so each frame is handled with cold caches. The numpy formulations (``protocol.wire.
+unpack_telemetry``, ``protocol.calibration.Calibration.*_si``) are about twenty array
+operations per frame each, and there cost ~140 µs and ~130 µs a frame; these plain loops do
+both in ~35 µs. ``protocol`` stays numpy only (docs/architecture.md): the decoder takes an
+``unpack`` argument, and the pipeline calibrates with :class:`FrameCalibrator`.
+
+- :func:`unpack_telemetry`: the same signature and the same read-only ``(frames, batch)``
+  ``SAMPLE_DTYPE`` array as ``protocol.wire.unpack_telemetry``, bit for bit (a property test
+  compares the two on arbitrary payloads);
+- :class:`FrameCalibrator`: decoded samples -> gyro rad/s, specific force m/s², gimbal angles
+  rad and motor fraction, the formulas of ``Calibration`` and ``raw.motor_fraction`` with the
+  same operations in the same order (the linear maps' sums may differ from numpy's matmul in
+  the last bit; tests compare to 1e-13).
+
+The wire layout is docs/protocol.md, "Telemetry"; the word layout of a decoded sample is
+``protocol.messages.SAMPLE_DTYPE`` (18 little-endian u16: ticks lo/hi, nine ADC codes, three
+encoders, three motors, status).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from protocol import raw
+from protocol.calibration import Calibration
+from protocol.framing import Decoder, encode_frame
+from protocol.messages import SAMPLE_DTYPE, STATUS_BATCH_MASK, Telemetry, make_samples
+from protocol.wire import BATCH_HEADER_SIZE, SAMPLE_WIRE_SIZE
+
+__all__ = ["unpack_telemetry", "FrameCalibrator", "warm_up"]
+
+FloatArray = NDArray[np.float64]
+
+_WORDS = SAMPLE_DTYPE.itemsize // 2
+assert SAMPLE_DTYPE.itemsize == 36 and _WORDS == 18  # the layout the kernels write
+
+
+@njit(cache=True)
+def _unpack_words(
+    buf: NDArray[np.uint8], frames: int, batch: int, offset: int, stride: int,
+    words: NDArray[np.uint16], batch_mask: int,
+) -> None:
+    """Fill ``words (frames * batch, 18)`` from ``frames`` payloads ``stride`` bytes apart."""
+    i = 0
+    for fr in range(frames):
+        base = offset + fr * stride
+        t0 = (np.int64(buf[base]) | (np.int64(buf[base + 1]) << 8)
+              | (np.int64(buf[base + 2]) << 16) | (np.int64(buf[base + 3]) << 24))
+        period = np.int64(buf[base + 4]) | (np.int64(buf[base + 5]) << 8)
+        batch_status = (np.int64(buf[base + 6]) | (np.int64(buf[base + 7]) << 8)) & batch_mask
+        p = base + BATCH_HEADER_SIZE
+        for j in range(batch):
+            tick = (t0 + period * j) & 0xFFFFFFFF  # wrapping u32, as the board counts
+            words[i, 0] = tick & 0xFFFF
+            words[i, 1] = tick >> 16
+            # nine 12-bit codes in 13.5 bytes: code 2c in the low 12 bits of the u16 at 3c,
+            # code 2c+1 in the high 12 bits of the u16 at 3c+1, code 8 and the status nibble
+            # in the u16 at 12
+            for c in range(4):
+                lo = np.int64(buf[p + 3 * c]) | (np.int64(buf[p + 3 * c + 1]) << 8)
+                hi = np.int64(buf[p + 3 * c + 1]) | (np.int64(buf[p + 3 * c + 2]) << 8)
+                words[i, 2 + 2 * c] = lo & 0x0FFF
+                words[i, 3 + 2 * c] = hi >> 4
+            last = np.int64(buf[p + 12]) | (np.int64(buf[p + 13]) << 8)
+            words[i, 10] = last & 0x0FFF
+            for c in range(6):  # encoders, then motors: u16 / i16 as they are
+                words[i, 11 + c] = np.int64(buf[p + 14 + 2 * c]) | (
+                    np.int64(buf[p + 15 + 2 * c]) << 8)
+            words[i, 17] = (last >> 12) | batch_status
+            p += SAMPLE_WIRE_SIZE
+            i += 1
+
+
+def unpack_telemetry(
+    buffer: bytes, frames: int, batch: int, offset: int = 0, stride: int | None = None
+) -> NDArray[np.void]:
+    """``protocol.wire.unpack_telemetry``, compiled: ``frames`` payloads of ``batch`` samples
+    from ``buffer`` at ``offset``, ``stride`` bytes apart -> read-only (frames, batch)
+    SAMPLE_DTYPE."""
+    if stride is None:
+        stride = BATCH_HEADER_SIZE + SAMPLE_WIRE_SIZE * batch
+    out = np.empty((frames, batch), dtype=SAMPLE_DTYPE)
+    if frames and batch:
+        if offset + (frames - 1) * stride + BATCH_HEADER_SIZE + SAMPLE_WIRE_SIZE * batch > len(
+            buffer
+        ):
+            raise ValueError("telemetry payloads run past the end of the buffer")
+        words = out.view("<u2").reshape(frames * batch, _WORDS)
+        _unpack_words(np.frombuffer(buffer, np.uint8), frames, batch, offset, stride, words,
+                      STATUS_BATCH_MASK)
+    out.flags.writeable = False
+    return out
+
+
+@njit(cache=True)
+def _calibrate(
+    words: NDArray[np.uint16], g_scale: FloatArray, g_bias: FloatArray, g_mt: FloatArray,
+    a_scale: FloatArray, a_bias: FloatArray, a_mt: FloatArray, e_offset: FloatArray,
+    e_direction: FloatArray, counts_per_rev: float, motor_full_scale: float,
+    gyro: FloatArray, acc: FloatArray, gimbal: FloatArray, motor: FloatArray,
+) -> None:
+    """Codes of ``n`` samples -> SI, in the order of operations of ``Calibration``:
+    ``((code − bias) · scale) @ Mᵀ``; encoder turns ``(count − offset) · dir / counts``
+    reduced to [0, 1), times 2π, roll and pitch into (−π, π]; motor ``clip(cmd / full, ±1)``."""
+    two_pi = 2.0 * math.pi
+    for i in range(words.shape[0]):
+        for r in range(3):
+            v = 0.0
+            for c in range(3):
+                v += ((words[i, 2 + c] - g_bias[c]) * g_scale[c]) * g_mt[c, r]
+            gyro[i, r] = v
+        for r in range(6):
+            v = 0.0
+            for c in range(6):
+                v += ((words[i, 5 + c] - a_bias[c]) * a_scale[c]) * a_mt[c, r]
+            acc[i, r] = v
+        for r in range(3):
+            turns = (words[i, 11 + r] - e_offset[r]) * e_direction[r] / counts_per_rev
+            turns = turns - math.floor(turns)
+            angle = turns * two_pi
+            if r < 2 and angle > math.pi:
+                angle -= two_pi
+            gimbal[i, r] = angle
+            command = np.int64(words[i, 14 + r])
+            if command >= 32768:  # the u16 word of an i16
+                command -= 65536
+            motor[i, r] = min(max(command / motor_full_scale, -1.0), 1.0)
+
+
+class FrameCalibrator:
+    """One calibration's maps, applied to decoded samples in one jitted pass.
+
+    ``calibrator(samples (N,) SAMPLE_DTYPE) -> (gyro (N, 3) rad/s, acc (N, 6) m/s²,
+    gimbal (N, 3) rad, motor (N, 3))``: what ``Calibration.gyro_si``, ``acc_si``,
+    ``encoder_rad`` and ``raw.motor_fraction`` give for the same fields.
+    """
+
+    __slots__ = ("calibration", "_params")
+
+    def __init__(self, calibration: Calibration) -> None:
+        self.calibration = calibration
+
+        def arr(values: object) -> FloatArray:
+            return np.ascontiguousarray(np.asarray(values, dtype=np.float64))
+
+        c = calibration
+        self._params = (
+            arr(c.gyro_scale), arr(c.gyro_bias), arr(np.asarray(c.gyro_misalignment).T),
+            arr(c.acc_scale), arr(c.acc_bias), arr(np.asarray(c.acc_misalignment).T),
+            arr(c.encoder_offset), arr(c.encoder_direction),
+            float(raw.ENCODER_COUNTS_PER_REV), float(raw.MOTOR_FULL_SCALE),
+        )
+
+    def __call__(
+        self, samples: NDArray[np.void]
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        n = len(samples)
+        words = np.ascontiguousarray(samples).view("<u2").reshape(n, _WORDS)
+        words.flags.writeable = False  # one compiled signature for decoded and joined samples
+        gyro, gimbal, motor = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        acc = np.empty((n, 6))
+        _calibrate(words, *self._params, gyro, acc, gimbal, motor)
+        return gyro, acc, gimbal, motor
+
+    def __repr__(self) -> str:
+        return f"FrameCalibrator({self.calibration!r})"
+
+
+def warm_up() -> None:
+    """Compile both kernels (or load them from numba's cache) with the argument types of the
+    live path, so that the first frames are not held up behind the compiler (about a second
+    on a fresh install, during which the board's first acks would time out)."""
+    frame = encode_frame(Telemetry(make_samples(1)), 0)
+    (message,) = Decoder(unpack=unpack_telemetry).feed(frame)
+    assert isinstance(message, Telemetry)
+    FrameCalibrator(Calibration.nominal())(message.samples)
