@@ -10,6 +10,9 @@ both in ~35 µs. ``protocol`` stays numpy only (docs/architecture.md): the decod
 - :func:`unpack_telemetry`: the same signature and the same read-only ``(frames, batch)``
   ``SAMPLE_DTYPE`` array as ``protocol.wire.unpack_telemetry``, bit for bit (a property test
   compares the two on arbitrary payloads);
+- :func:`unwrap_ticks`: the per-sample rule of ``gateway.timesync.TickUnwrapper`` (wraps
+  removed, a step backwards taken as zero), one loop instead of the vectorised fast path and
+  its fallback;
 - :class:`FrameCalibrator`: decoded samples -> gyro rad/s, specific force m/s², gimbal angles
   rad and motor fraction, the formulas of ``Calibration`` and ``raw.motor_fraction`` with the
   same operations in the same order (the linear maps' sums may differ from numpy's matmul in
@@ -34,7 +37,7 @@ from protocol.framing import Decoder, encode_frame
 from protocol.messages import SAMPLE_DTYPE, STATUS_BATCH_MASK, Telemetry, make_samples
 from protocol.wire import BATCH_HEADER_SIZE, SAMPLE_WIRE_SIZE
 
-__all__ = ["unpack_telemetry", "FrameCalibrator", "warm_up"]
+__all__ = ["unpack_telemetry", "FrameCalibrator", "unwrap_ticks", "warm_up"]
 
 FloatArray = NDArray[np.float64]
 
@@ -97,6 +100,27 @@ def unpack_telemetry(
                       STATUS_BATCH_MASK)
     out.flags.writeable = False
     return out
+
+
+@njit(cache=True)
+def unwrap_ticks(
+    ticks: NDArray[np.uint32], prev: int, base: int, out: NDArray[np.int64]
+) -> tuple[int, int, bool]:
+    """Unwrap ``ticks (N,)`` u4 into ``out (N,)`` int64, continuing from the raw tick ``prev``
+    that was unwrapped to ``base``: each step is ``(tick − previous tick) mod 2³²``, and a step
+    of half the range or more (backwards: the board restarted) counts as zero. Returns
+    ``(last raw tick, last unwrapped tick, whether a step went backwards)``."""
+    backwards = False
+    for i in range(ticks.shape[0]):
+        tick = np.int64(ticks[i])
+        step = (tick - prev + 4294967296) % 4294967296
+        if step >= 2147483648:
+            backwards = True
+            step = 0
+        base += step
+        out[i] = base
+        prev = tick
+    return prev, base, backwards
 
 
 @njit(cache=True)
@@ -181,3 +205,4 @@ def warm_up() -> None:
     (message,) = Decoder(unpack=unpack_telemetry).feed(frame)
     assert isinstance(message, Telemetry)
     FrameCalibrator(Calibration.nominal())(message.samples)
+    unwrap_ticks(message.samples["ticks"], 0, 0, np.empty(1, dtype=np.int64))

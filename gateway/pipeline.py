@@ -432,15 +432,17 @@ class Pipeline:
 
     def _process_telemetry(self, frames: list[Telemetry], arrival: float) -> None:
         started = time.perf_counter()
-        samples = (
-            frames[0].samples if len(frames) == 1 else np.concatenate([f.samples for f in frames])
-        )
+        if len(frames) == 1:
+            samples = frames[0].samples
+        else:
+            samples = np.concatenate([f.samples for f in frames])
+            samples.flags.writeable = False  # as decoded: one signature for the kernels
         ticks = self._unwrapper.unwrap(samples["ticks"])
         if self._unwrapper.resets != self._board_resets_seen:
             self._board_resets_seen = self._unwrapper.resets
             self.counters.board_resets += 1
             self.clock.reset()
-        t_board = ticks.astype(np.float64) / raw.BOARD_TICK_HZ
+        t_board = ticks / raw.BOARD_TICK_HZ
         # Only the newest frame of a read bounds the transit delay; older ones were waiting.
         clock = self.clock.observe(float(t_board[-1]), arrival)
         # Calibration.gyro_si, acc_si, encoder_rad and raw.motor_fraction in one jitted pass

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gateway._kernels import unwrap_ticks
+
 __all__ = ["TickUnwrapper", "ClockEstimate", "TickClock", "TICK_HZ"]
 
 TICK_HZ = 1_000_000.0
-_WRAP = 1 << 32
-_HALF = 1 << 31
 
 
 class TickUnwrapper:
@@ -43,31 +43,15 @@ class TickUnwrapper:
         A step backwards that is not a wrap (the board restarted) counts in ``resets`` and is
         taken as a zero step, so the output stays monotonic.
         """
-        raw = np.asarray(ticks, dtype=np.int64)
-        if raw.size == 0:
-            return raw
+        ticks = np.asarray(ticks, dtype=np.uint32)
+        out = np.empty(len(ticks), dtype=np.int64)
+        if len(out) == 0:
+            return out
         if self._last is None:
-            self._base = int(raw[0])
-            prev = raw[0]
-        else:
-            prev = self._last
-            # The usual frame: its first step is forward and its ticks rise by less than half
-            # the range and never fall (no wrap, no restart inside), so every step is a plain
-            # difference: one shift does it all.
-            step0 = (int(raw[0]) - prev) % _WRAP
-            span = int(raw[-1]) - int(raw[0])
-            if step0 < _HALF and 0 <= span < _HALF and bool(np.all(raw[1:] >= raw[:-1])):
-                out = raw + (self._base + step0 - int(raw[0]))
-                self._last, self._base = int(raw[-1]), int(out[-1])
-                return out
-        steps = np.diff(raw, prepend=prev) % _WRAP
-        backwards = steps >= _HALF
-        if np.any(backwards):
+            self._last = self._base = int(ticks[0])
+        self._last, self._base, backwards = unwrap_ticks(ticks, self._last, self._base, out)
+        if backwards:
             self.resets += 1
-            steps[backwards] = 0
-        out = self._base + np.cumsum(steps)
-        self._last = int(raw[-1])
-        self._base = int(out[-1])
         return out
 
 
