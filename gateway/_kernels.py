@@ -112,7 +112,7 @@ def unwrap_ticks(
     ``(last raw tick, last unwrapped tick, whether a step went backwards)``."""
     backwards = False
     for i in range(ticks.shape[0]):
-        tick = np.int64(ticks[i])
+        tick = int(ticks[i])
         step = (tick - prev + 4294967296) % 4294967296
         if step >= 2147483648:
             backwards = True
