@@ -23,9 +23,46 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["block_integrals", "block_summaries", "sample_outputs"]
+__all__ = ["check_samples", "block_integrals", "block_summaries", "sample_outputs"]
 
 FloatArray = NDArray[np.float64]
+
+
+# check_samples' verdicts: what is wrong with the first bad sample
+SAMPLES_OK = 0
+T_NOT_FINITE = 1
+GYRO_NOT_FINITE = 2
+ACC_NOT_FINITE = 3
+T_NOT_AFTER_LAST = 4
+T_NOT_INCREASING = 5
+
+
+@njit(cache=True)
+def check_samples(
+    t: FloatArray, gyro: FloatArray, acc: FloatArray, t_last: float
+) -> tuple[int, int]:
+    """``(verdict, sample)`` for ``t (n,)``, ``gyro (n, 3)``, ``acc (n, c)``: ``(SAMPLES_OK, 0)``
+    or what is wrong and the first sample where it is, in the order the errors are reported:
+    a non-finite ``t``, then ``gyro``, then ``acc`` value, then ``t[0] <= t_last`` (``t_last``
+    NaN: no earlier sample), then a time not after the one before it."""
+    n = t.shape[0]
+    for i in range(n):
+        if not math.isfinite(t[i]):
+            return T_NOT_FINITE, i
+    for i in range(n):
+        for c in range(gyro.shape[1]):
+            if not math.isfinite(gyro[i, c]):
+                return GYRO_NOT_FINITE, i
+    for i in range(n):
+        for c in range(acc.shape[1]):
+            if not math.isfinite(acc[i, c]):
+                return ACC_NOT_FINITE, i
+    if n and t[0] <= t_last:
+        return T_NOT_AFTER_LAST, 0
+    for i in range(1, n):
+        if not t[i] > t[i - 1]:
+            return T_NOT_INCREASING, i
+    return SAMPLES_OK, 0
 
 
 @njit(cache=True)

@@ -25,7 +25,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import quaternion as quat
-from ._kernels import block_integrals, block_summaries, sample_outputs
+from ._kernels import (
+    ACC_NOT_FINITE,
+    GYRO_NOT_FINITE,
+    SAMPLES_OK,
+    T_NOT_AFTER_LAST,
+    T_NOT_FINITE,
+    T_NOT_INCREASING,
+    block_integrals,
+    block_summaries,
+    check_samples,
+    sample_outputs,
+)
 from .errors import InputError
 from .integration import earth_rate_enu
 from .sixacc import pair_average, pair_terms
@@ -305,22 +316,24 @@ class Estimator(ABC):
             raise InputError(f"acc must have shape ({n}, 6) or ({n}, 3), got {a.shape}")
         if self._acc_cols is not None and a.shape[1] != self._acc_cols:
             raise InputError(f"acc changed from {self._acc_cols} to {a.shape[1]} columns")
-        # one sum per array finds a NaN or an infinity (the usual case: none); only then is
-        # the first bad sample looked for
-        for name, arr in (("t", tt), ("gyro", g), ("acc", a)):
-            if n and not math.isfinite(float(arr.sum())):
-                bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
-                if bad.any():
-                    raise InputError(f"sample {int(np.argmax(bad))}: {name} is not finite")
-        if n and self._t_last is not None and tt[0] <= self._t_last:
-            raise InputError(f"sample 0: time {float(tt[0])!r} does not follow {self._t_last!r}")
-        if n > 1 and not bool((tt[1:] > tt[:-1]).all()):
-            steps = np.diff(tt)
-            i = int(np.argmax(steps <= 0)) + 1
-            raise InputError(f"sample {i}: time {float(tt[i])!r} is not after {float(tt[i - 1])!r}")
+        # one jitted pass over the samples (the usual case: all good); the message names the
+        # first bad sample
         if n:
+            t_last = math.nan if self._t_last is None else self._t_last
+            verdict, i = check_samples(tt, g, a, t_last)
+            if verdict != SAMPLES_OK:
+                raise InputError(self._sample_error(verdict, i, tt))
             self._acc_cols = a.shape[1]
         return tt, g, a
+
+    def _sample_error(self, verdict: int, i: int, tt: FloatArray) -> str:
+        """The message for :func:`check_samples`' ``verdict`` on sample ``i``."""
+        if verdict == T_NOT_AFTER_LAST:
+            return f"sample 0: time {float(tt[0])!r} does not follow {self._t_last!r}"
+        if verdict == T_NOT_INCREASING:
+            return f"sample {i}: time {float(tt[i])!r} is not after {float(tt[i - 1])!r}"
+        name = {T_NOT_FINITE: "t", GYRO_NOT_FINITE: "gyro", ACC_NOT_FINITE: "acc"}[verdict]
+        return f"sample {i}: {name} is not finite"
 
     def _blocks(self, g: FloatArray, a: FloatArray, dt: FloatArray) -> Blocks:
         n = len(g)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from estimator import make_estimator
 from estimator import quaternion as quat
 from estimator._kernels import block_integrals, sample_outputs
 
@@ -108,3 +109,73 @@ def test_block_summaries_equal_the_numpy_means(pairs: bool) -> None:
         np.testing.assert_allclose(pm, (s3 * w).sum(axis=1), rtol=1e-12, atol=1e-15)
     else:
         assert np.isnan(pm).all()
+
+
+def _numpy_first_error(tt: np.ndarray, g: np.ndarray, a: np.ndarray,
+                       t_last: float | None) -> str | None:
+    """The numpy validation check_samples replaces: the message for the first bad sample."""
+    n = len(tt)
+    for name, arr in (("t", tt), ("gyro", g), ("acc", a)):
+        bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
+        if bad.any():
+            return f"sample {int(np.argmax(bad))}: {name} is not finite"
+    if t_last is not None and tt[0] <= t_last:
+        return f"sample 0: time {float(tt[0])!r} does not follow {t_last!r}"
+    if n > 1 and not bool((tt[1:] > tt[:-1]).all()):
+        i = int(np.argmax(np.diff(tt) <= 0)) + 1
+        return f"sample {i}: time {float(tt[i])!r} is not after {float(tt[i - 1])!r}"
+    return None
+
+
+def _bad_inputs(seed: int, cols: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Up to three kinds of damage at random samples of a 40-sample chunk."""
+    rng = np.random.default_rng(seed)
+    n = 40
+    tt = 10.0 + np.arange(n) / 5000.0
+    g = rng.normal(0.0, 0.1, (n, 3))
+    a = rng.normal(0.0, 9.8, (n, cols))
+    for _ in range(rng.integers(0, 4)):
+        which = rng.integers(0, 5)
+        i = int(rng.integers(0, n))
+        bad = rng.choice([np.nan, np.inf, -np.inf])
+        if which == 0:
+            tt[i] = bad
+        elif which == 1:
+            g[i, rng.integers(0, 3)] = bad
+        elif which == 2:
+            a[i, rng.integers(0, cols)] = bad
+        elif which == 3 and i > 0:
+            tt[i] = tt[i - 1] - rng.choice([0.0, 1e-4])  # repeated or backwards
+        else:
+            tt[0] = 9.0  # before the previous chunk's last sample
+    return tt, g, a
+
+
+@pytest.mark.parametrize("cols", [6, 3])
+def test_validation_names_the_first_bad_sample_like_the_numpy_checks(cols: int) -> None:
+    from estimator.errors import InputError
+
+    raised = 0
+    for seed in range(300):
+        tt, g, a = _bad_inputs(seed, cols)
+        t_last = None if seed % 3 == 0 else 9.5
+        want = _numpy_first_error(tt, g, a, t_last)
+        est = make_estimator("stabplat", rate_hz=5000.0)
+        if t_last is not None:  # one good chunk ending at t_last
+            est.update([t_last - 1e-3, t_last], np.zeros((2, 3)), np.full((2, cols), 1.0))
+        if want is None:
+            assert len(est.update(tt, g, a)) == len(tt)
+        else:
+            raised += 1
+            with pytest.raises(InputError) as info:
+                est.update(tt, g, a)
+            assert str(info.value) == want
+    assert raised > 150  # most cases are damaged
+
+
+def test_validation_of_one_sample_and_of_none() -> None:
+    est = make_estimator("stabplat", rate_hz=5000.0)
+    assert len(est.update(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 6)))) == 0
+    assert len(est.update([1.0], np.zeros((1, 3)), np.ones((1, 6)))) == 1
+    with pytest.raises(ValueError, match="sample 0: time 1.0 does not follow 1.0"):
+        est.update([1.0], np.zeros((1, 3)), np.ones((1, 6)))
