@@ -23,7 +23,14 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["check_samples", "block_integrals", "block_summaries", "sample_outputs"]
+__all__ = [
+    "check_samples",
+    "stream_blocks",
+    "block_integrals",
+    "block_summaries",
+    "sample_outputs",
+    "estimate_rows",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -165,6 +172,95 @@ def block_summaries(
 
 
 @njit(cache=True)
+def stream_blocks(
+    t: FloatArray, gyro: FloatArray, acc: FloatArray, t_prev: float, lever_arm_m: FloatArray,
+    k: int, pend_g: FloatArray, pend_f: FloatArray, pend_s: FloatArray, pend_dt: FloatArray,
+    n_pend: int,
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, FloatArray,
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+    FloatArray, FloatArray, NDArray[np.int64], int,
+]:
+    """The per-block arrays of ``n_pend`` pending samples followed by the new ``t (n,)`` s,
+    ``gyro (n, 3)`` rad/s, ``acc (n, 6)`` or ``(n, 3)`` m/s², in blocks of ``k`` samples.
+
+    Returns ``(gyro, f, dt, valid, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
+    gyro_std, pair_mean, count, n_pend')`` in the shapes of ``Blocks``. Per new sample:
+    ``dt = min(t − t_before, 0.25)`` with ``t_prev`` before the first; a six-accelerometer row
+    gives the centre specific force ``f = ½ (a_p + a_n)`` and the pair terms
+    ``s = (a_n − a_p) / (2 L)`` (:func:`estimator.sixacc.pair_average` and
+    :func:`~estimator.sixacc.pair_terms`: the same operations, bit-identical); padding is zero.
+    The pending samples come in as the block arrays held them (``pend_g``, ``pend_f``,
+    ``pend_s (k, 3)``, ``pend_dt (k,)``, the first ``n_pend`` rows); on return those buffers
+    hold the samples of the incomplete last block, ``n_pend'`` of them, for the next call. The
+    integrals and means are
+    :func:`block_integrals` and :func:`block_summaries` of the result.
+    """
+    n_new = t.shape[0]
+    n = n_pend + n_new
+    nb = (n + k - 1) // k
+    six = acc.shape[1] == 6
+    g3 = np.zeros((nb, k, 3))
+    f3 = np.zeros((nb, k, 3))
+    s3 = np.zeros((nb if six else 0, k, 3))
+    d2 = np.zeros((nb, k))
+    valid = np.zeros((nb, k), dtype=np.bool_)
+    for j in range(n_pend):  # fewer than k: all in block 0
+        for c in range(3):
+            g3[0, j, c] = pend_g[j, c]
+            f3[0, j, c] = pend_f[j, c]
+            if six:
+                s3[0, j, c] = pend_s[j, c]
+        d2[0, j] = pend_dt[j]
+        valid[0, j] = True
+    before = t_prev
+    for m in range(n_new):
+        i = n_pend + m
+        b = i // k
+        j = i - b * k
+        for c in range(3):
+            g3[b, j, c] = gyro[m, c]
+            if six:
+                ap, an = acc[m, 2 * c], acc[m, 2 * c + 1]
+                f3[b, j, c] = 0.5 * (ap + an)  # eq. 2, pair average
+                s3[b, j, c] = (an - ap) / (2.0 * lever_arm_m[c])  # eq. 2, pair difference
+            else:
+                f3[b, j, c] = acc[m, c]
+        # jitter is fine, but a gap is not integrated as if the last rate held through it
+        d2[b, j] = min(t[m] - before, 0.25)
+        before = t[m]
+        valid[b, j] = True
+    # valid samples come first in each block (padding only at the end of the last)
+    count = np.full(nb, k, dtype=np.int64)
+    count[nb - 1] = n - (nb - 1) * k
+    n_left = n % k
+    for j in range(n_left):
+        for c in range(3):
+            pend_g[j, c] = g3[nb - 1, j, c]
+            pend_f[j, c] = f3[nb - 1, j, c]
+            if six:
+                pend_s[j, c] = s3[nb - 1, j, c]
+        pend_dt[j] = d2[nb - 1, j]
+    S = np.empty((nb, k, 3))
+    C = np.empty((nb, k, 3))
+    A = np.empty((nb, k, 3))
+    B = np.empty((nb, k, 3))
+    tau = np.empty((nb, k))
+    block_integrals(g3, d2, S, tau, C, A, B)
+    F = np.empty((nb, k, 3))
+    f_mean = np.empty((nb, 3))
+    gyro_mean = np.empty((nb, 3))
+    gyro_sq_mean = np.empty((nb, 3))
+    pair_mean = np.empty((nb, 3))
+    f_std = np.empty(nb)
+    gyro_std = np.empty(nb)
+    block_summaries(g3, f3, d2, s3, count, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
+                    gyro_std, pair_mean)
+    return (g3, f3, d2, valid, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
+            gyro_std, pair_mean, count, n_left)
+
+
+@njit(cache=True)
 def _gain_is_identity(gain: FloatArray) -> bool:
     """``np.allclose(gain, I)`` (rtol 1e-5, atol 1e-8) over every block."""
     for b in range(gain.shape[0]):
@@ -193,6 +289,50 @@ def sample_outputs(
     ``allclose`` of I; ``q = exp(−ω_ie τ) ⊗ q_start[b] ⊗ exp(α')``, normalised. The drift
     removed from sample ``j`` is ``β + G f_j``; the rate is ``A_b (ω_j − β − G f_j)``.
     """
+    _sample_rows(S, tau, C, A, B, gyro, beta, gain, gsens, F, f, q_start, earth, 0, n, 1.0,
+                 q_out, euler_out, rate_out, drift_out)
+
+
+@njit(cache=True)
+def estimate_rows(
+    S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
+    gyro: FloatArray, beta: FloatArray, gain: FloatArray, gsens: FloatArray, F: FloatArray,
+    f: FloatArray, q_start: FloatArray, sigma: FloatArray, earth: FloatArray, first: int,
+    n: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The output rows ``first..n−1`` of the blocks: ``(q, euler_deg, sigma_deg, rate, drift)``,
+    each ``(n − first, ·)``, as :func:`sample_outputs` gives them but with the gimbal angles in
+    degrees, and each sample's 1-σ ``sigma_deg`` (its block's ``sigma (nb, 3)`` rad). Degrees
+    are ``rad · (180/π)``, as ``np.rad2deg``: bit-identical. The streaming ``update`` asks only
+    for its new samples: the pending ones at the start were output by the calls before it.
+    """
+    m = n - first
+    q = np.empty((m, 4))
+    euler = np.empty((m, 3))
+    sigma_deg = np.empty((m, 3))
+    rate = np.empty((m, 3))
+    drift = np.empty((m, 3))
+    to_deg = 180.0 / np.pi
+    _sample_rows(S, tau, C, A, B, gyro, beta, gain, gsens, F, f, q_start, earth, first, n,
+                 to_deg, q, euler, rate, drift)
+    k = tau.shape[1]
+    for r in range(m):
+        b = (first + r) // k
+        sigma_deg[r, 0] = sigma[b, 0] * to_deg
+        sigma_deg[r, 1] = sigma[b, 1] * to_deg
+        sigma_deg[r, 2] = sigma[b, 2] * to_deg
+    return q, euler, sigma_deg, rate, drift
+
+
+@njit(cache=True)
+def _sample_rows(
+    S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
+    gyro: FloatArray, beta: FloatArray, gain: FloatArray, gsens: FloatArray, F: FloatArray,
+    f: FloatArray, q_start: FloatArray, earth: FloatArray, first: int, n: int, angle_scale: float,
+    q_out: FloatArray, euler_out: FloatArray, rate_out: FloatArray, drift_out: FloatArray,
+) -> None:
+    """:func:`sample_outputs` for the samples ``first..n−1`` (written from row 0), the gimbal
+    angles multiplied by ``angle_scale`` (1.0: radians, exactly)."""
     nb, k = tau.shape
     use_gain = not _gain_is_identity(gain)
     with_g = False
@@ -210,6 +350,10 @@ def sample_outputs(
         for j in range(k):
             if i >= n:
                 return
+            if i < first:  # a pending sample, output by an earlier call
+                i += 1
+                continue
+            o = i - first
             ta = tau[b, j]
             a_0, a_1, a_2 = A[b, j, 0], A[b, j, 1], A[b, j, 2]
             b_0, b_1, b_2 = B[b, j, 0], B[b, j, 1], B[b, j, 2]
@@ -229,7 +373,7 @@ def sample_outputs(
                 r0 += gm[0, 0] * f[b, j, 0] + gm[0, 1] * f[b, j, 1] + gm[0, 2] * f[b, j, 2]
                 r1 += gm[1, 0] * f[b, j, 0] + gm[1, 1] * f[b, j, 1] + gm[1, 2] * f[b, j, 2]
                 r2 += gm[2, 0] * f[b, j, 0] + gm[2, 1] * f[b, j, 1] + gm[2, 2] * f[b, j, 2]
-            drift_out[i, 0], drift_out[i, 1], drift_out[i, 2] = r0, r1, r2
+            drift_out[o, 0], drift_out[o, 1], drift_out[o, 2] = r0, r1, r2
             g0 = gyro[b, j, 0] - r0
             g1 = gyro[b, j, 1] - r1
             g2 = gyro[b, j, 2] - r2
@@ -239,9 +383,9 @@ def sample_outputs(
                               m[1, 0] * v0 + m[1, 1] * v1 + m[1, 2] * v2,
                               m[2, 0] * v0 + m[2, 1] * v1 + m[2, 2] * v2)
             m = gain[b]
-            rate_out[i, 0] = m[0, 0] * g0 + m[0, 1] * g1 + m[0, 2] * g2
-            rate_out[i, 1] = m[1, 0] * g0 + m[1, 1] * g1 + m[1, 2] * g2
-            rate_out[i, 2] = m[2, 0] * g0 + m[2, 1] * g1 + m[2, 2] * g2
+            rate_out[o, 0] = m[0, 0] * g0 + m[0, 1] * g1 + m[0, 2] * g2
+            rate_out[o, 1] = m[1, 0] * g0 + m[1, 1] * g1 + m[1, 2] * g2
+            rate_out[o, 2] = m[2, 0] * g0 + m[2, 1] * g1 + m[2, 2] * g2
             # exp(α'/2), as quaternion.exp_map: sin(a/2)/a = ½ sinc(a / 2π)
             angle = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
             y = np.pi * (angle * inv2pi if angle != 0.0 else 1.0e-20)
@@ -259,14 +403,14 @@ def sample_outputs(
                                   qz + hx * qy - hy * qx + hz * qw)
             norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
             qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
-            q_out[i, 0], q_out[i, 1], q_out[i, 2], q_out[i, 3] = qw, qx, qy, qz
+            q_out[o, 0], q_out[o, 1], q_out[o, 2], q_out[o, 3] = qw, qx, qy, qz
             # gimbal angles (quaternion.to_euler: R = Rx·Ry·Rz)
             r02 = 2.0 * (qx * qz + qw * qy)
             r12 = 2.0 * (qy * qz - qw * qx)
             r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
             r01 = 2.0 * (qx * qy - qw * qz)
             r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-            euler_out[i, 0] = math.atan2(-r12, r22)
-            euler_out[i, 1] = math.asin(min(max(r02, -1.0), 1.0))
-            euler_out[i, 2] = math.atan2(-r01, r00)
+            euler_out[o, 0] = math.atan2(-r12, r22) * angle_scale
+            euler_out[o, 1] = math.asin(min(max(r02, -1.0), 1.0)) * angle_scale
+            euler_out[o, 2] = math.atan2(-r01, r00) * angle_scale
             i += 1

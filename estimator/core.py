@@ -32,14 +32,12 @@ from ._kernels import (
     T_NOT_AFTER_LAST,
     T_NOT_FINITE,
     T_NOT_INCREASING,
-    block_integrals,
-    block_summaries,
     check_samples,
-    sample_outputs,
+    estimate_rows,
+    stream_blocks,
 )
 from .errors import InputError
 from .integration import earth_rate_enu
-from .sixacc import pair_average, pair_terms
 from .tilt import tilt_quaternion
 
 __all__ = ["Estimate", "Estimator", "Blocks", "GRAVITY_M_S2", "euler_sigma"]
@@ -223,9 +221,13 @@ class Estimator(ABC):
         self._sigma = np.full(3, math.pi)
         self._t_last: float | None = None
         self._t0: float | None = None
-        self._pending: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        # the samples of the incomplete last block as the block arrays hold them (gyro, centre
+        # specific force, pair terms, dt): re-run with the next chunk (_kernels.stream_blocks)
+        k = self.block
+        self._pending = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty(k))
+        self._n_pending = 0
         self._acc_cols: int | None = None
-        self._latest = Estimate.empty()
+        self._last_output = Estimate.empty()  # latest: its last row, made when asked for
         self._diverged = False
         self._blocks_done = 0
         self._started = False
@@ -253,7 +255,8 @@ class Estimator(ABC):
     @property
     def latest(self) -> Estimate:
         """The last output row (empty before the first sample)."""
-        return self._latest
+        out = self._last_output
+        return out.row(-1) if len(out) else out
 
     @property
     def drift(self) -> FloatArray:
@@ -279,28 +282,14 @@ class Estimator(ABC):
         Raises :class:`InputError` naming the first bad sample.
         """
         tt, g, a = self._validate(t, gyro, acc)
-        n_new = len(tt)
-        if n_new == 0:
+        if len(tt) == 0:
             return Estimate.empty()
-        dt = np.empty(n_new)
-        prev = self._t_last if self._t_last is not None else tt[0] - 1.0 / self.rate_hz
-        dt[0] = tt[0] - prev
-        dt[1:] = np.diff(tt)
-        # jitter is fine, but a gap is not integrated as if the last rate held through it
-        np.minimum(dt, 0.25, out=dt)
+        t_prev = self._t_last if self._t_last is not None else tt[0] - 1.0 / self.rate_hz
         if self._t0 is None:
             self._t0 = float(tt[0])
         self._t_last = float(tt[-1])
-        if self._pending is not None:
-            pt, pg, pa, pd = self._pending
-            tt = np.concatenate([pt, tt])
-            g = np.concatenate([pg, g])
-            a = np.concatenate([pa, a])
-            dt = np.concatenate([pd, dt])
-        out = self._process(tt, g, a, dt)
-        result = Estimate(*(getattr(out, f)[-n_new:] for f in Estimate.__slots__))
-        self._latest = result.row(-1)
-        return result
+        self._last_output = self._process(tt, g, a, float(t_prev))
+        return self._last_output
 
     # --- the engine ------------------------------------------------------------------------
     def _validate(
@@ -335,52 +324,26 @@ class Estimator(ABC):
         name = {T_NOT_FINITE: "t", GYRO_NOT_FINITE: "gyro", ACC_NOT_FINITE: "acc"}[verdict]
         return f"sample {i}: {name} is not finite"
 
-    def _blocks(self, g: FloatArray, a: FloatArray, dt: FloatArray) -> Blocks:
-        n = len(g)
-        k = self.block
-        nb = -(-n // k)
-        pad = nb * k - n
-        f = pair_average(a) if a.shape[1] == 6 else a
-        valid = np.ones(nb * k, dtype=bool)
-        if pad:
-            g = np.concatenate([g, np.zeros((pad, 3))])
-            f = np.concatenate([f, np.zeros((pad, 3))])
-            dt = np.concatenate([dt, np.zeros(pad)])
-            valid[n:] = False
-        g3 = g.reshape(nb, k, 3)
-        f3 = f.reshape(nb, k, 3)
-        d2 = dt.reshape(nb, k)
-        v2 = valid.reshape(nb, k)
-        # running sums of θ = ω dt: S, tau, the coning term C (integration.py), A and B
-        S, C, A, B = (np.empty((nb, k, 3)) for _ in range(4))
-        tau = np.empty((nb, k))
-        g3, f3, d2 = (np.ascontiguousarray(x) for x in (g3, f3, d2))
-        block_integrals(g3, d2, S, tau, C, A, B)
-        # valid samples come first in each block (padding only at the end of the last)
-        count = np.full(nb, k, dtype=np.int64)
-        count[-1] = k - pad
-        if a.shape[1] == 6:
-            s = pair_terms(a, self.lever_arm_m)
-            if pad:
-                s = np.concatenate([s, np.zeros((pad, 3))])
-            s3 = s.reshape(nb, k, 3)
-        else:
-            s3 = np.zeros((0, k, 3))
-        F = np.empty((nb, k, 3))
-        f_mean, gyro_mean, gyro_sq_mean, pair_mean = (np.empty((nb, 3)) for _ in range(4))
-        f_std, gyro_std = np.empty(nb), np.empty(nb)
-        block_summaries(g3, f3, d2, s3, count, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
-                        gyro_std, pair_mean)
+    def _blocks(self, tt: FloatArray, g: FloatArray, a: FloatArray, t_prev: float) -> Blocks:
+        """The pending samples and the new ``tt``, ``g``, ``a`` (``t_prev``: the time before
+        ``tt[0]``) in blocks, with their integrals and means (one jitted pass,
+        :func:`estimator._kernels.stream_blocks`); keeps the incomplete last block pending."""
+        pg, pf, ps, pd = self._pending
+        (g3, f3, d2, v2, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean, gyro_std,
+         pair_mean, count, self._n_pending) = stream_blocks(
+            tt, g, a, t_prev, self.lever_arm_m, self.block, pg, pf, ps, pd, self._n_pending)
         return Blocks(
             gyro=g3, f=f3, dt=d2, valid=v2, F=F, S=S, tau=tau, C=C, A=A, B=B,
             f_mean=f_mean, f_std=f_std, gyro_mean=gyro_mean, gyro_sq_mean=gyro_sq_mean,
             gyro_std=gyro_std, pair_mean=pair_mean, count=count, duration=tau[:, -1],
         )
 
-    def _process(self, tt: FloatArray, g: FloatArray, a: FloatArray, dt: FloatArray) -> Estimate:
-        n = len(tt)
+    def _process(self, tt: FloatArray, g: FloatArray, a: FloatArray, t_prev: float) -> Estimate:
+        """Estimate rows for the new samples ``tt``, ``g``, ``a`` (after the pending ones)."""
+        first = self._n_pending  # the pending samples lead the first block
+        n = first + len(tt)
         k = self.block
-        blocks = self._blocks(g, a, dt)
+        blocks = self._blocks(tt, g, a, t_prev)
         nb = len(blocks.count)
         q_start = np.empty((nb, 4))
         beta = np.empty((nb, 3))
@@ -416,28 +379,18 @@ class Estimator(ABC):
                 self._q = q_end if np.all(np.isfinite(q_end)) else quat.IDENTITY.copy()
                 self._drift = np.zeros(3)
                 self._gain = np.eye(3)
-        # Per-sample outputs of every block (_kernels.sample_outputs): the rotation vector
+        # Per-sample outputs of every block (_kernels.estimate_rows): the rotation vector
         # α' = S − β τ + C − ½ (A × β + β × B) − G ∫f dt with the block's drift β and
         # g-sensitivity G (removed sample by sample, first order: its coning cross terms are
         # below 1e-8 rad per block), the scale/misalignment
         # correction A (≈ I) applied to it (exact to first order in A − I: the coning term
         # rotates with it), q = exp(−ω_ie τ) ⊗ q_start ⊗ exp(α'), exp(−ω_ie τ) to first order
         # (ω_ie τ < 1e-5 rad: exact to 1e-11 rad), and the gimbal angles of q.
-        q = np.empty((n, 4))
-        euler_rad = np.empty((n, 3))
-        rate = np.empty((n, 3))
-        drift = np.empty((n, 3))
-        sample_outputs(blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B,
-                       blocks.gyro, beta, gain, gsens, blocks.F, blocks.f, q_start,
-                       earth, n, q, euler_rad, rate, drift)
-        sig = np.repeat(sigma, k, axis=0)[:n]
-        # pending: samples of the incomplete last block, re-run with the next chunk
-        n_full = (n // k) * k
-        if n_full < n:
-            self._pending = (tt[n_full:], g[n_full:], a[n_full:], dt[n_full:])
-        else:
-            self._pending = None
-        return Estimate(tt, q, np.rad2deg(euler_rad), np.rad2deg(sig), rate, drift)
+        # (rows of the new samples only: the pending ones were output by the calls before)
+        q, euler_deg, sigma_deg, rate, drift = estimate_rows(
+            blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B, blocks.gyro, beta, gain, gsens,
+            blocks.F, blocks.f, q_start, sigma, earth, first, n)
+        return Estimate(tt, q, euler_deg, sigma_deg, rate, drift)
 
     @staticmethod
     def _propagate(

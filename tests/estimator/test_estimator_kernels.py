@@ -179,3 +179,114 @@ def test_validation_of_one_sample_and_of_none() -> None:
     assert len(est.update([1.0], np.zeros((1, 3)), np.ones((1, 6)))) == 1
     with pytest.raises(ValueError, match="sample 0: time 1.0 does not follow 1.0"):
         est.update([1.0], np.zeros((1, 3)), np.ones((1, 6)))
+
+
+def _numpy_blocks(tt: np.ndarray, g: np.ndarray, a: np.ndarray, t_prev: float, k: int,
+                  lever: np.ndarray) -> dict[str, np.ndarray]:
+    """The numpy formulation stream_blocks replaces (all samples of the blocks given at once):
+    dt, pair average and pair terms, zero padding to whole blocks, then the jitted integrals
+    and means on the reshaped arrays."""
+    from estimator._kernels import block_integrals, block_summaries
+    from estimator.sixacc import pair_average, pair_terms
+
+    n = len(tt)
+    nb = -(-n // k)
+    pad = nb * k - n
+    dt = np.empty(n)
+    dt[0] = tt[0] - t_prev
+    dt[1:] = np.diff(tt)
+    np.minimum(dt, 0.25, out=dt)
+    six = a.shape[1] == 6
+    f = pair_average(a) if six else a
+    s = pair_terms(a, lever) if six else np.zeros((0, 3))
+    valid = np.ones(nb * k, dtype=bool)
+    valid[n:] = False
+
+    def padded(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([x, np.zeros((pad,) + x.shape[1:])])
+
+    g3 = padded(g).reshape(nb, k, 3)
+    f3 = padded(f).reshape(nb, k, 3)
+    d2 = padded(dt).reshape(nb, k)
+    s3 = padded(s).reshape(nb, k, 3) if six else np.zeros((0, k, 3))
+    S, C, A, B, F = (np.empty((nb, k, 3)) for _ in range(5))
+    tau = np.empty((nb, k))
+    block_integrals(g3, d2, S, tau, C, A, B)
+    count = np.full(nb, k, dtype=np.int64)
+    count[-1] = k - pad
+    f_mean, gm, gq, pm = (np.empty((nb, 3)) for _ in range(4))
+    f_std, g_std = np.empty(nb), np.empty(nb)
+    block_summaries(g3, f3, d2, s3, count, F, f_mean, f_std, gm, gq, g_std, pm)
+    return {"gyro": g3, "f": f3, "dt": d2, "valid": valid.reshape(nb, k), "S": S, "tau": tau,
+            "C": C, "A": A, "B": B, "F": F, "f_mean": f_mean, "f_std": f_std, "gyro_mean": gm,
+            "gyro_sq_mean": gq, "gyro_std": g_std, "pair_mean": pm, "count": count}
+
+
+_BLOCK_FIELDS = ("gyro", "f", "dt", "valid", "S", "tau", "C", "A", "B", "F", "f_mean", "f_std",
+                 "gyro_mean", "gyro_sq_mean", "gyro_std", "pair_mean", "count")
+
+
+@pytest.mark.parametrize("cols", [6, 3])
+def test_stream_blocks_equal_the_numpy_formulation_bit_for_bit(cols: int) -> None:
+    """Chunks of every kind (inside one block, across several, ending on a block edge, one
+    sample) carried over as pending: each call's blocks are those numpy gives for the pending
+    and new samples together, bit for bit."""
+    from estimator._kernels import stream_blocks
+
+    k = 25
+    lever = np.array([0.1, 0.12, 0.09])
+    rng = np.random.default_rng(6)
+    n = 400
+    tt = 3.0 + np.cumsum(rng.uniform(1.5e-4, 2.5e-4, n))
+    tt[200] += 0.4  # a gap: dt clipped to 0.25 s
+    g = rng.normal(0.0, 2.0, (n, 3))
+    a = rng.normal(0.0, 9.8, (n, cols))
+    pend = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty(k))
+    n_pend, start = 0, 0
+    t_prev = tt[0] - 2e-4
+    for size in (7, 18, 60, 25, 1, 49, 50, 13, 100, 77):
+        stop = start + size
+        got = stream_blocks(tt[start:stop], g[start:stop], a[start:stop],
+                            tt[start - 1] if start else t_prev, lever, k, *pend, n_pend)
+        first = start - n_pend  # the pending samples lead the blocks
+        want = _numpy_blocks(tt[first:stop], g[first:stop], a[first:stop],
+                             tt[first - 1] if first else t_prev, k, lever)
+        for name, value in zip(_BLOCK_FIELDS, got[:-1], strict=True):
+            np.testing.assert_array_equal(value, want[name], err_msg=name)
+        n_pend = got[-1]
+        assert n_pend == (stop - first) % k
+        start = stop
+    assert start == n
+
+
+@pytest.mark.parametrize("cols", [6, 3])
+def test_estimate_rows_are_sample_outputs_in_degrees(cols: int) -> None:
+    """estimate_rows gives sample_outputs' rows from ``first`` on, the angles and each block's
+    σ in degrees exactly as np.rad2deg gives them."""
+    from estimator._kernels import estimate_rows, stream_blocks
+
+    k = 25
+    rng = np.random.default_rng(8)
+    n = 90
+    tt = np.arange(1, n + 1) * 2e-4
+    pend = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty(k))
+    (g3, f3, _, _, S, tau, C, A, B, F, *_) = stream_blocks(
+        tt, rng.normal(0.0, 2.0, (n, 3)), rng.normal(0.0, 9.8, (n, cols)), 0.0,
+        np.array([0.1, 0.1, 0.1]), k, *pend, 0)
+    nb = len(tau)
+    beta = rng.normal(0.0, 1e-3, (nb, 3))
+    gain = np.eye(3) + 2e-3 * rng.normal(size=(nb, 3, 3))
+    gsens = 1e-4 * rng.normal(size=(nb, 3, 3))
+    q_start = quat.normalize(rng.normal(size=(nb, 4)))
+    sigma = rng.uniform(1e-4, 0.1, (nb, 3))
+    earth = np.array([0.0, 5.2e-5, 5.1e-5])
+    q, euler, rate, drift = (np.empty((n, w)) for w in (4, 3, 3, 3))
+    sample_outputs(S, tau, C, A, B, g3, beta, gain, gsens, F, f3, q_start, earth, n, q, euler,
+                   rate, drift)
+    sigma_deg = np.rad2deg(np.repeat(sigma, k, axis=0)[:n])
+    for first in (0, 1, 24, 25, 60, n - 1):
+        got = estimate_rows(S, tau, C, A, B, g3, beta, gain, gsens, F, f3, q_start, sigma,
+                            earth, first, n)
+        want = (q, np.rad2deg(euler), sigma_deg, rate, drift)
+        for value, ref in zip(got, want, strict=True):
+            np.testing.assert_array_equal(value, ref[first:])
