@@ -43,6 +43,7 @@ __all__ = [
     "RestWindow",
     "skew",
     "schmidt_update",
+    "predict_covariance",
     "bias_excitation_rate",
 ]
 
@@ -111,6 +112,10 @@ def skew(v: FloatArray) -> FloatArray:
 
 
 NX = 36  # error-state size: φ, b, m, a, vec(δM), vec(G), pair-term biases and scales
+_EYE3 = np.eye(3)
+_OFF_DIAGONAL = np.ones((3, 3)) - np.eye(3)
+# the drift's states b, m and vec(G), and P's block of them
+_DRIFT_STATES = np.ix_(np.r_[3:9, 21:30], np.r_[3:9, 21:30])
 
 
 def drift_dynamics(
@@ -135,29 +140,49 @@ def drift_dynamics(
     Second-order Taylor expansion of ``exp(F Δt)``.
     """
     dt = float(duration)
-    f = np.zeros((NX, NX))
-    f[0:3, 0:3] = -skew(earth_rate_ref)  # eq. 6: Earth-rate coupling of the error angles
-    f[0:3, 3:6] = -r_plat_to_ref  # eq. 6: the drifts drive the error angles
-    f[0:3, 6:9] = -r_plat_to_ref
-    f[6:9, 6:9] = -np.eye(3) / model.gyro_gm_tau_s
+    # F is zero outside rows 0:3 (φ) and the diagonal of rows 6:9 (m), so are F Δt and its
+    # square; Φ = I + F Δt + ½ (F Δt)² is filled by those blocks, in the dense sum's order
+    top = np.zeros((3, NX))  # rows 0:3 of F Δt
+    top[:, 0:3] = -skew(earth_rate_ref) * dt  # eq. 6: Earth-rate coupling of the error angles
+    top[:, 3:6] = -r_plat_to_ref * dt  # eq. 6: the drifts drive the error angles
+    top[:, 6:9] = top[:, 3:6]
     if rate is not None:
         # δM ω = kron(I, ωᵀ) vec(δM): column block j of -R·kron is -R[:, j] ωᵀ
-        f[0:3, 12:21] = -(r_plat_to_ref[:, :, None] * rate[None, None, :]).reshape(3, 9)
+        top[:, 12:21] = -(r_plat_to_ref[:, :, None] * rate[None, None, :]).reshape(3, 9) * dt
     if specific_force is not None:
-        f[0:3, 21:30] = -(r_plat_to_ref[:, :, None] * specific_force[None, None, :]).reshape(3, 9)
-    fd = f * dt
-    phi = np.eye(NX) + fd + 0.5 * fd @ fd
-    q = np.zeros((NX, NX))
+        top[:, 21:30] = (
+            -(r_plat_to_ref[:, :, None] * specific_force[None, None, :]).reshape(3, 9) * dt)
+    gm = (-1.0 / model.gyro_gm_tau_s) * dt  # the diagonal of rows 6:9: ṁ = −m/τ
+    # rows 0:3 of (F Δt)²: the φ columns of F Δt times its rows 0:3, and the m columns times
+    # the m diagonal
+    top_sq = top[:, 0:3] @ top
+    top_sq[:, 6:9] += top[:, 6:9] * gm
+    phi = np.eye(NX)
+    phi[0:3] += top
+    phi[0:3] += 0.5 * top_sq
+    phi[6, 6] = phi[7, 7] = phi[8, 8] = (1.0 + gm) + 0.5 * (gm * gm)
     q_b = model.gyro_bias_walk**2 * dt
     q_m = model.gyro_gm_sigma**2 * (1.0 - math.exp(-2.0 * dt / model.gyro_gm_tau_s))
     # angle random walk, plus the drift noise integrated into attitude inside the step
-    q[0:3, 0:3] = np.eye(3) * (model.arw(rate_hz) ** 2 * dt + (q_b + q_m) * dt * dt / 3.0)
-    q[3:6, 3:6] = np.eye(3) * q_b
-    q[6:9, 6:9] = np.eye(3) * q_m
-    q[9:12, 9:12] = np.eye(3) * (1e-5**2) * dt
+    q_phi = model.arw(rate_hz) ** 2 * dt + (q_b + q_m) * dt * dt / 3.0
+    q_a = (1e-5**2) * dt
     # pair-term biases wander as the attitude moves the accelerometers' g-coupling
-    q[30:33, 30:33] = np.eye(3) * model.pair_bias_walk**2 * dt
+    q_p = model.pair_bias_walk**2 * dt
+    q = np.diag([q_phi] * 3 + [q_b] * 3 + [q_m] * 3 + [q_a] * 3 + [0.0] * 18 + [q_p] * 3
+                + [0.0] * 3)
     return phi, q
+
+
+def predict_covariance(p: FloatArray, phi: FloatArray, q: FloatArray) -> FloatArray:
+    """``Φ P Φᵀ + Q`` ``(NX, NX)`` for the ``Φ`` of :func:`drift_dynamics`, which differs from
+    the identity only in its rows 0:9: only those rows of ``Φ P`` and those columns of
+    ``(Φ P) Φᵀ`` are products, the rest are copies (the dense products' values: the terms
+    left out are exact zeros)."""
+    m = p.copy()
+    m[0:9] = phi[0:9] @ p
+    m[:, 0:9] = m @ phi[0:9].T
+    m += q
+    return m
 
 
 def schmidt_update(
@@ -185,6 +210,17 @@ def schmidt_update(
     ikh = np.eye(len(x)) - k @ h
     p_new = ikh @ p @ ikh.T + k @ r @ k.T
     return x_new, 0.5 * (p_new + p_new.T)
+
+
+def _drift_jacobian(f_g: FloatArray) -> FloatArray:
+    """``∂(b + m + G f_g)/∂(b, m, vec(G))`` ``(3, 15)``: ``[I, I, kron(I, f_gᵀ)]``."""
+    j = np.zeros((3, 15))
+    j[:, 0:3] = _EYE3
+    j[:, 3:6] = _EYE3
+    j[0, 6:9] = f_g
+    j[1, 9:12] = f_g
+    j[2, 12:15] = f_g
+    return j
 
 
 def bias_excitation_rate(model: SensorModel, gravity: float) -> float:
@@ -553,6 +589,9 @@ class StabplatEstimator(Estimator):
         self._align_blocks = 0
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
+        # per-sample noise (rad²/s²) of each pair term s_i = Δa_i / (2 L_i)
+        self._pair_term_sigma = (
+            math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / (2.0 * self.lever_arm_m))
         # the pair-term scales are never told apart from the gyro scale (both scale the same
         # squares), so they are always consider states; the accelerometer bias only when the
         # platform turns too slowly to separate it from tilt
@@ -578,7 +617,7 @@ class StabplatEstimator(Estimator):
 
     def _gravity_update(
         self,
-        q_mid: FloatArray,
+        r_mid: FloatArray,
         six: bool,
         z_rows: list[FloatArray],
         h_rows: list[FloatArray],
@@ -591,7 +630,11 @@ class StabplatEstimator(Estimator):
         f_ref = self._g_sum / max(self._g_n, 1)
         fnorm = math.sqrt(float(f_ref @ f_ref))
         z = f_ref[:2] / fnorm
-        _, hz, _ = gravity_measurement(np.array([0.0, 0.0, self.gravity]), q_mid, self.gravity)
+        # gravity_measurement's H at R(q_mid)
+        hz = np.zeros((2, NX))
+        hz[0, 1] = -1.0
+        hz[1, 0] = 1.0
+        hz[:, 9:12] = r_mid[0:2, :] / self.gravity
         a_sample = m.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
         noise2 = a_sample**2 / max(self._g_n, 1)
         # |f| above 1 g by e means a horizontal acceleration of about √(2 g e) (e beyond noise);
@@ -603,11 +646,15 @@ class StabplatEstimator(Estimator):
         disturbance2 = max(m.acc_disturbance**2 + sustained, self._innovation_var * self.gravity**2)
         sig2 = (noise2 + disturbance2) / self.gravity**2
         hph = hz @ p @ hz.T
-        s = hph + np.eye(2) * sig2
-        d2 = float(z @ np.linalg.solve(s, z))
+        # z S⁻¹ z with S = H P Hᵀ + σ² I (2 × 2, symmetric)
+        s00, s01, s11 = hph[0, 0] + sig2, hph[0, 1], hph[1, 1] + sig2
+        z0, z1 = float(z[0]), float(z[1])
+        d2 = float((s11 * z0 * z0 - 2.0 * s01 * z0 * z1 + s00 * z1 * z1)
+                   / (s00 * s11 - s01 * s01))
         # adaptive noise: a running mean (τ = adapt_s) of the window innovation power beyond
         # what the filter explains, each window's share clipped so one outlier cannot rule it
-        excess_power = 0.5 * float(z @ z) - 0.5 * float(np.trace(hph)) - noise2 / self.gravity**2
+        trace = float(hph[0, 0] + hph[1, 1])
+        excess_power = 0.5 * float(z @ z) - 0.5 * trace - noise2 / self.gravity**2
         cap = 25.0 * max(sig2, 1e-12)
         w = min(window / self.adapt_s, 1.0)
         self._innovation_var += w * (min(max(excess_power, 0.0), cap) - self._innovation_var)
@@ -660,11 +707,8 @@ class StabplatEstimator(Estimator):
     def drift_sigma(self) -> FloatArray:
         """1-σ ``(3,)`` rad/s of the drift estimate (constant, Gauss-Markov and g-sensitivity
         at the last specific force)."""
-        p = self.kf.P
-        j = np.hstack([np.eye(3), np.eye(3),
-                       np.kron(np.eye(3), (self._f_last - self._f_ref)[None, :])])
-        idx = np.r_[3:9, 21:30]
-        cov = j @ p[np.ix_(idx, idx)] @ j.T
+        j = _drift_jacobian(self._f_last - self._f_ref)
+        cov = j @ self.kf.P[_DRIFT_STATES] @ j.T
         return np.sqrt(np.maximum(np.diag(cov), 0.0))
 
     @property
@@ -683,13 +727,15 @@ class StabplatEstimator(Estimator):
         n = max(int(blocks.count[b]), 1)
         six = bool(np.isfinite(blocks.pair_mean[b, 0]))
         r_mid = quat.to_matrix1(q_mid)
-        # the drift this block's integration removed (its own mean specific force)
-        removed = self._bias + self._gm + self._gsens @ (blocks.f_mean[b] - self._acc_bias)
-        w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
         f_plat = blocks.f_mean[b] - self._acc_bias
+        # the drift this block's integration removed (its own mean specific force)
+        removed = self._bias + self._gm + self._gsens @ f_plat
+        w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
         f_g = f_plat - self._f_ref  # what the G states multiply
         phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_g)
-        self.kf.predict(F=phi, Q=qd)
+        # filterpy's predict without its dense products; the error state is zero between steps
+        # (fed back after every update), so Φ x stays zero
+        self.kf.P = predict_covariance(self.kf.P, phi, qd)
         self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
         self._f_last = f_plat
         drift_now = self._bias + self._gm + self._gsens @ f_plat
@@ -706,23 +752,22 @@ class StabplatEstimator(Estimator):
         # 1. gravity direction from the (pair-averaged) specific force, bias removed, averaged
         # over a window of gravity_window_s: vibration averages out inside it, and the window
         # means, not the blocks, set the adaptive noise (docs/estimator.md, "Gravity")
-        f_mean = blocks.f_mean[b] - self._acc_bias
-        f_ref = quat.to_matrix1(q_mid) @ f_mean
+        f_ref = r_mid @ f_plat
         self._g_sum += f_ref * n
         self._g_n += n
         self._g_dt += dt
-        self._g_excess += abs(math.sqrt(float(f_mean @ f_mean)) - self.gravity) * dt
+        self._g_excess += abs(math.sqrt(float(f_plat @ f_plat)) - self.gravity) * dt
         if self._g_dt >= self.gravity_window_s - 1e-9:
-            self._gravity_update(q_mid, six, z_rows, h_rows, r_diag, p)
+            self._gravity_update(r_mid, six, z_rows, h_rows, r_diag, p)
 
-        kron_f = np.kron(np.eye(3), f_g[None, :])  # ∂(G f)/∂vec(G)
+        j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
+        kron_f = j[:, 6:15]  # ∂(G f)/∂vec(G) = kron(I, f_gᵀ)
         # 2. zero-rate update at rest: gyro = Rᵀ ω_ie + drift (eq. 6 with ω_pb = 0)
         quiet = self.use_zero_rate and rest_detected(blocks, b, self.gravity, m, self.rate_hz)
         self._rest_window.push(quiet, blocks.f_mean[b], blocks.gyro_mean[b], dt)
         r_t = r_mid.T
-        j = np.hstack([np.eye(3), np.eye(3), kron_f])
-        idx = np.r_[3:9, 21:30]
-        cov_d = j @ p[np.ix_(idx, idx)] @ j.T
+        earth_plat = r_t @ self.earth_rate_ref
+        cov_d = j @ p[_DRIFT_STATES] @ j.T
         cov_ref = r_mid @ cov_d @ r_mid.T
         # rest is only believed once gravity has pinned the horizontal drift: a servo-held
         # platform then shows gyro − Earth rate ≈ 0 ≠ drift and fails the window's rate test
@@ -730,18 +775,18 @@ class StabplatEstimator(Estimator):
         axes = np.zeros(3, dtype=bool)
         if quiet and horizontal_known:
             axes = self._rest_window.rest_axes(
-                r_t @ self.earth_rate_ref + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
-                m, self.rate_hz, self.gravity, six, servo_rate=r_t @ self.earth_rate_ref,
+                earth_plat + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
+                m, self.rate_hz, self.gravity, six, servo_rate=earth_plat,
             )
         self.rest = bool(np.any(axes))
         if self.rest:
             self.rest_blocks += 1
             hz = np.zeros((3, NX))
             hz[:, 0:3] = r_t @ skew(self.earth_rate_ref)  # gyrocompassing term
-            hz[:, 3:6] = np.eye(3)
-            hz[:, 6:9] = np.eye(3)
+            hz[:, 3:6] = _EYE3
+            hz[:, 6:9] = _EYE3
             hz[:, 21:30] = kron_f
-            z_rest = blocks.gyro_mean[b] - (r_t @ self.earth_rate_ref + drift_now)
+            z_rest = blocks.gyro_mean[b] - (earth_plat + drift_now)
             z_rows.append(z_rest[axes])
             h_rows.append(hz[axes])
             r_diag += [m.arw(self.rate_hz) ** 2 / dt] * int(axes.sum())
@@ -758,18 +803,17 @@ class StabplatEstimator(Estimator):
             # E[ω_j²] = (mean)² + within-block variance of the signal (noise variance removed)
             wsq = w**2 + np.maximum((a_mat**2) @ var_raw - g_var, 0.0)
             pred = wsq.sum() - wsq + self._pair_bias  # s_i = |ω|² − ω_i² + p_i
-            other = np.ones((3, 3)) - np.eye(3)
-            jac = -2.0 * other * w[None, :]  # ∂s_i/∂drift_j (true rate = w − δdrift)
+            jac = -2.0 * _OFF_DIAGONAL * w[None, :]  # ∂s_i/∂drift_j (true rate = w − δdrift)
             hz = np.zeros((3, NX))
             hz[:, 3:6] = jac
             hz[:, 6:9] = jac
             hz[:, 21:30] = jac @ kron_f
             # true rate ≈ (I − δM) w: ∂s_i/∂δM_jk = −2 w_j w_k for j ≠ i
             hz[:, 12:21] = (jac[:, :, None] * w[None, None, :]).reshape(3, 9)
-            hz[:, 30:33] = np.eye(3)
+            hz[:, 30:33] = _EYE3
             # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
             hz[:, 33:36] = np.diag(pred - self._pair_bias)
-            s_sigma = math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / (2.0 * self.lever_arm_m)
+            s_sigma = self._pair_term_sigma
             # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
             # k) and turn a varying specific force into a pair difference (0.71 % of it):
             # in vibration of several g that swamps the squares
@@ -793,7 +837,8 @@ class StabplatEstimator(Estimator):
         hh = np.vstack(h_rows)
         # the accelerometer bias is learnt only while the platform turns fast enough to tell
         # it from a tilt error (bias_excitation_rate); otherwise it is a consider state
-        turning = float(np.linalg.norm(w_mean - r_t @ self.earth_rate_ref))
+        w_turn = w_mean - earth_plat
+        turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update(
             self.kf.x.reshape(-1), self.kf.P, zz, hh, np.diag(r_diag), consider)
@@ -804,7 +849,7 @@ class StabplatEstimator(Estimator):
         self._dm = self._dm + x[12:21].reshape(3, 3)
         self._gsens = self._gsens + x[21:30].reshape(3, 3)
         self._pair_bias = self._pair_bias + x[30:33]
-        self._gain = np.asarray(np.linalg.inv(np.eye(3) + self._dm), dtype=np.float64)
+        self._gain = np.asarray(np.linalg.inv(_EYE3 + self._dm), dtype=np.float64)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])

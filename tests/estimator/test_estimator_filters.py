@@ -172,3 +172,53 @@ def test_schmidt_update_is_the_kalman_update_and_holds_consider_states() -> None
     # a suboptimal gain never claims more than the optimal one
     assert np.all(np.linalg.eigvalsh(p2 - p1) > -1e-12)
     assert np.trace(p2) > np.trace(p1)
+
+
+def _dense_drift_dynamics(r: np.ndarray, earth: np.ndarray, dt: float, model: Any, rate_hz: float,
+                          rate: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """drift_dynamics as the dense formulation: F, Φ = I + F Δt + ½ (F Δt)², Q block by block."""
+    from estimator.filters import NX, skew
+
+    f = np.zeros((NX, NX))
+    f[0:3, 0:3] = -skew(earth)
+    f[0:3, 3:6] = -r
+    f[0:3, 6:9] = -r
+    f[6:9, 6:9] = -np.eye(3) / model.gyro_gm_tau_s
+    f[0:3, 12:21] = -(r[:, :, None] * rate[None, None, :]).reshape(3, 9)
+    f[0:3, 21:30] = -(r[:, :, None] * force[None, None, :]).reshape(3, 9)
+    fd = f * dt
+    phi = np.eye(NX) + fd + 0.5 * fd @ fd
+    q = np.zeros((NX, NX))
+    q_b = model.gyro_bias_walk**2 * dt
+    q_m = model.gyro_gm_sigma**2 * (1.0 - math.exp(-2.0 * dt / model.gyro_gm_tau_s))
+    q[0:3, 0:3] = np.eye(3) * (model.arw(rate_hz) ** 2 * dt + (q_b + q_m) * dt * dt / 3.0)
+    q[3:6, 3:6] = np.eye(3) * q_b
+    q[6:9, 6:9] = np.eye(3) * q_m
+    q[9:12, 9:12] = np.eye(3) * (1e-5**2) * dt
+    q[30:33, 30:33] = np.eye(3) * model.pair_bias_walk**2 * dt
+    return phi, q
+
+
+@pytest.mark.parametrize("dt", [0.05, 0.0498, 0.25])
+def test_drift_dynamics_and_prediction_equal_the_dense_products(dt: float) -> None:
+    """The structured Φ, Q and Φ P Φᵀ + Q against the dense formulation: Q exactly, Φ and the
+    prediction to rounding (only the order of the sums differs)."""
+    from estimator.filters import SensorModel, drift_dynamics, predict_covariance
+
+    rng = np.random.default_rng(11)
+    model = SensorModel(gyro_gm_tau_s=0.3)  # a short τ: the m block of (F Δt)² matters
+    r = quat.to_matrix(quat.normalize(rng.normal(size=4)))
+    earth = np.array([0.0, 5.2e-5, 5.1e-5])
+    rate, force = rng.normal(0.0, 2.0, 3), rng.normal(0.0, 9.8, 3)
+    phi, q = drift_dynamics(r, earth, dt, model, 5000.0, rate, force)
+    want_phi, want_q = _dense_drift_dynamics(r, earth, dt, model, 5000.0, rate, force)
+    np.testing.assert_array_equal(q, want_q)
+    np.testing.assert_allclose(phi, want_phi, rtol=1e-15, atol=1e-16)
+    # Φ differs from I only in rows 0:9, which predict_covariance relies on
+    np.testing.assert_array_equal(phi[9:], np.eye(len(phi))[9:])
+    a = rng.normal(size=phi.shape)
+    p = a @ a.T
+    np.testing.assert_allclose(predict_covariance(p, phi, q), phi @ p @ phi.T + q,
+                               rtol=1e-13, atol=1e-13)
+    phi0, _ = drift_dynamics(r, earth, dt, model, 5000.0)  # no rate, no force: blocks zero
+    assert not phi0[0:3, 12:30].any()
