@@ -28,6 +28,7 @@ __all__ = [
     "stream_blocks",
     "block_integrals",
     "block_summaries",
+    "block_attitudes",
     "sample_outputs",
     "estimate_rows",
 ]
@@ -258,6 +259,74 @@ def stream_blocks(
                     gyro_std, pair_mean)
     return (g3, f3, d2, valid, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
             gyro_std, pair_mean, count, n_left)
+
+
+@njit(cache=True)
+def _exp_map1(x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """:func:`estimator.quaternion.exp_map1` of ``(x, y, z)`` rad, the same operations."""
+    a = math.sqrt(x * x + y * y + z * z)
+    if a < 1e-4:
+        a2 = a * a
+        s, c = 0.5 - a2 / 48.0, 1.0 - a2 / 8.0 + a2 * a2 / 384.0
+    else:
+        s, c = math.sin(0.5 * a) / a, math.cos(0.5 * a)
+    return c, s * x, s * y, s * z
+
+
+@njit(cache=True)
+def _multiply1(
+    pw: float, px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float
+) -> tuple[float, float, float, float]:
+    """:func:`estimator.quaternion.multiply1` ``p ⊗ q``, the same operations."""
+    return (pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw)
+
+
+@njit(cache=True)
+def block_attitudes(
+    S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray, F: FloatArray,
+    b: int, j_mid: int, j_end: int, beta: FloatArray, gsens: FloatArray, gain: FloatArray,
+    q0: FloatArray, earth: FloatArray,
+) -> FloatArray:
+    """The attitudes ``(2, 4)`` at samples ``j_mid`` and ``j_end`` of block ``b`` from ``q0``
+    ``(4,)`` at its start, for the filter step: ``exp(−ω_ie τ) ⊗ q0 ⊗ exp(A (α' − G F))``,
+    normalised, with ``α' = S − β τ + C − ½ (A × β + β × B)`` (``Blocks.alpha``), drift
+    ``beta (3,)``, g-sensitivity ``gsens (3, 3)`` and gain ``gain (3, 3)`` always applied.
+    Unlike :func:`sample_outputs` the exponentials are exact (:func:`~estimator.quaternion.
+    exp_map1`'s formulas and operation order); the 3 × 3 products and the norm are summed
+    left to right, where numpy's ``@`` may round differently (1 ulp).
+    """
+    out = np.empty((2, 4))
+    be0, be1, be2 = beta[0], beta[1], beta[2]
+    for r in range(2):
+        j = j_mid if r == 0 else j_end
+        ta = tau[b, j]
+        a_0, a_1, a_2 = A[b, j, 0], A[b, j, 1], A[b, j, 2]
+        b_0, b_1, b_2 = B[b, j, 0], B[b, j, 1], B[b, j, 2]
+        # α' − G F, as Blocks.alpha: cross1(A, β) + cross1(β, B)
+        v0 = (S[b, j, 0] - be0 * ta + C[b, j, 0]
+              - 0.5 * ((a_1 * be2 - a_2 * be1) + (be1 * b_2 - be2 * b_1)))
+        v1 = (S[b, j, 1] - be1 * ta + C[b, j, 1]
+              - 0.5 * ((a_2 * be0 - a_0 * be2) + (be2 * b_0 - be0 * b_2)))
+        v2 = (S[b, j, 2] - be2 * ta + C[b, j, 2]
+              - 0.5 * ((a_0 * be1 - a_1 * be0) + (be0 * b_1 - be1 * b_0)))
+        f0, f1, f2 = F[b, j, 0], F[b, j, 1], F[b, j, 2]
+        v0 -= gsens[0, 0] * f0 + gsens[0, 1] * f1 + gsens[0, 2] * f2
+        v1 -= gsens[1, 0] * f0 + gsens[1, 1] * f1 + gsens[1, 2] * f2
+        v2 -= gsens[2, 0] * f0 + gsens[2, 1] * f1 + gsens[2, 2] * f2
+        w0 = gain[0, 0] * v0 + gain[0, 1] * v1 + gain[0, 2] * v2
+        w1 = gain[1, 0] * v0 + gain[1, 1] * v1 + gain[1, 2] * v2
+        w2 = gain[2, 0] * v0 + gain[2, 1] * v1 + gain[2, 2] * v2
+        ew, ex, ey, ez = _exp_map1(w0, w1, w2)
+        qw, qx, qy, qz = _multiply1(q0[0], q0[1], q0[2], q0[3], ew, ex, ey, ez)
+        if earth[0] != 0.0 or earth[1] != 0.0 or earth[2] != 0.0:
+            ew, ex, ey, ez = _exp_map1(-earth[0] * ta, -earth[1] * ta, -earth[2] * ta)
+            qw, qx, qy, qz = _multiply1(ew, ex, ey, ez, qw, qx, qy, qz)
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        out[r, 0], out[r, 1], out[r, 2], out[r, 3] = qw / norm, qx / norm, qy / norm, qz / norm
+    return out
 
 
 @njit(cache=True)

@@ -32,6 +32,7 @@ from ._kernels import (
     T_NOT_AFTER_LAST,
     T_NOT_FINITE,
     T_NOT_INCREASING,
+    block_attitudes,
     check_samples,
     estimate_rows,
     stream_blocks,
@@ -364,19 +365,16 @@ class Estimator(ABC):
             if not full:
                 break  # the last, incomplete block: outputs only, kept as pending
             half = k // 2 - 1 if k > 1 else 0
-            a_mat = self._gain
-            q_mid = self._propagate(
-                self._q, a_mat @ (blocks.alpha(b, half, beta[b]) - gsens[b] @ blocks.F[b, half]),
-                blocks.tau[b, half], earth)
-            q_end = self._propagate(
-                self._q, a_mat @ (blocks.alpha(b, k - 1, beta[b]) - gsens[b] @ blocks.F[b, k - 1]),
-                blocks.tau[b, k - 1], earth)
+            # exp(−ω_ie τ) ⊗ q ⊗ exp(A (α' − G F)) at mid-block and at the block's end (eq. 4-5)
+            q_mid, q_end = block_attitudes(
+                blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B, blocks.F, b, half, k - 1,
+                beta[b], gsens[b], self._gain, self._q, earth)
             self._step(blocks, b, q_mid, q_end)
             self._q = self._q / math.sqrt(float(self._q @ self._q))
             self._blocks_done += 1
-            if not np.all(np.isfinite(self._q)) or not np.all(np.isfinite(self._drift)):
+            if not np.isfinite(self._q).all() or not np.isfinite(self._drift).all():
                 self._diverged = True
-                self._q = q_end if np.all(np.isfinite(q_end)) else quat.IDENTITY.copy()
+                self._q = q_end if np.isfinite(q_end).all() else quat.IDENTITY.copy()
                 self._drift = np.zeros(3)
                 self._gain = np.eye(3)
         # Per-sample outputs of every block (_kernels.estimate_rows): the rotation vector
@@ -391,13 +389,3 @@ class Estimator(ABC):
             blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B, blocks.gyro, beta, gain, gsens,
             blocks.F, blocks.f, q_start, sigma, earth, first, n)
         return Estimate(tt, q, euler_deg, sigma_deg, rate, drift)
-
-    @staticmethod
-    def _propagate(
-        q0: FloatArray, alpha: FloatArray, tau: float, earth: FloatArray
-    ) -> FloatArray:
-        """``exp(−ω_ie τ) ⊗ q0 ⊗ exp(α)``: attitude after a block part (eq. 4-5)."""
-        q = quat.multiply1(q0, quat.exp_map1(alpha))
-        if earth[0] or earth[1] or earth[2]:
-            q = quat.multiply1(quat.exp_map1(-earth * tau), q)
-        return q / math.sqrt(float(q @ q))

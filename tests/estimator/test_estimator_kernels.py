@@ -290,3 +290,33 @@ def test_estimate_rows_are_sample_outputs_in_degrees(cols: int) -> None:
         want = (q, np.rad2deg(euler), sigma_deg, rate, drift)
         for value, ref in zip(got, want, strict=True):
             np.testing.assert_array_equal(value, ref[first:])
+
+
+@pytest.mark.parametrize("earth", [(0.0, 0.0, 0.0), (0.0, 5.2e-5, 5.1e-5)])
+@pytest.mark.parametrize("spin", [1e-3, 2.0])  # the series and the exact branch of exp_map1
+def test_block_attitudes_equal_the_quaternion_module(
+    earth: tuple[float, float, float], spin: float
+) -> None:
+    from estimator._kernels import block_attitudes
+
+    rng = np.random.default_rng(9)
+    nb, k = 3, 25
+    g3 = rng.normal(0.0, spin, (nb, k, 3))
+    d2 = rng.uniform(1.5e-4, 2.5e-4, (nb, k))
+    S, tau, C, A, B = _numpy_integrals(g3, d2)
+    F = np.cumsum(rng.normal(0.0, 5.0, (nb, k, 3)) * d2[..., None], axis=1)
+    e = np.asarray(earth)
+    for b in range(nb):
+        beta = rng.normal(0.0, 1e-3, 3)
+        gsens = 1e-4 * rng.normal(size=(3, 3))
+        gain = np.eye(3) + 2e-3 * rng.normal(size=(3, 3))
+        q0 = quat.normalize(rng.normal(size=4))
+        got = block_attitudes(S, tau, C, A, B, F, b, 11, k - 1, beta, gsens, gain, q0, e)
+        for row, j in zip(got, (11, k - 1), strict=True):
+            alpha = (S[b, j] - beta * tau[b, j] + C[b, j]
+                     - 0.5 * (quat.cross1(A[b, j], beta) + quat.cross1(beta, B[b, j])))
+            want = quat.multiply1(q0, quat.exp_map1(gain @ (alpha - gsens @ F[b, j])))
+            if np.any(e):
+                want = quat.multiply1(quat.exp_map1(-e * tau[b, j]), want)
+            want = want / np.sqrt(want @ want)
+            np.testing.assert_allclose(row, want, rtol=0.0, atol=4e-16)  # 1-2 ulp
