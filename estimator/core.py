@@ -296,9 +296,10 @@ class Estimator(ABC):
     def _validate(
         self, t: ArrayLike, gyro: ArrayLike, acc: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        tt = np.asarray(t, dtype=np.float64).reshape(-1)
-        g = np.asarray(gyro, dtype=np.float64)
-        a = np.asarray(acc, dtype=np.float64)
+        # contiguous float64 (a copy only if not already): the jitted passes see one layout
+        tt = np.ascontiguousarray(t, dtype=np.float64).reshape(-1)
+        g = np.ascontiguousarray(gyro, dtype=np.float64)
+        a = np.ascontiguousarray(acc, dtype=np.float64)
         n = len(tt)
         if g.ndim != 2 or g.shape != (n, 3):
             raise InputError(f"gyro must have shape ({n}, 3), got {g.shape}")
