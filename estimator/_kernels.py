@@ -31,7 +31,6 @@ __all__ = [
     "block_attitudes",
     "sample_outputs",
     "estimate_rows",
-    "joseph_update",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -484,26 +483,3 @@ def _sample_rows(
             euler_out[o, 1] = math.asin(min(max(r02, -1.0), 1.0)) * angle_scale
             euler_out[o, 2] = math.atan2(-r01, r00) * angle_scale
             i += 1
-
-
-@njit(cache=True)
-def joseph_update(
-    x: FloatArray, p: FloatArray, z: FloatArray, h: FloatArray, r: FloatArray,
-    consider: NDArray[np.bool_],
-) -> tuple[FloatArray, FloatArray]:
-    """:func:`estimator.filters.schmidt_update` (Kalman update, Schmidt consider states,
-    Joseph form): ``(x (n,), P (n, n))`` from ``x (n,)``, ``P (n, n)``, ``z (k,)``,
-    ``H (k, n)``, ``R (k, k)`` and the mask ``consider (n,)`` of the states whose gain rows are
-    zero. The same products as the numpy formulation, in one call: its Python-level overhead
-    (about twenty array operations, a linalg wrapper) was most of the cost at n = 36.
-    """
-    ph = p @ h.T
-    s = h @ ph + r
-    k = np.linalg.solve(s, ph.T).T.copy()  # K = P Hᵀ S⁻¹ (S symmetric)
-    for i in range(k.shape[0]):
-        if consider[i]:
-            k[i, :] = 0.0
-    x_new = x + k @ (z - h @ x)
-    ikh = np.eye(x.shape[0]) - k @ h
-    p_new = ikh @ p @ ikh.T + k @ r @ k.T
-    return x_new, 0.5 * (p_new + p_new.T)

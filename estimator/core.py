@@ -297,9 +297,9 @@ class Estimator(ABC):
         self, t: ArrayLike, gyro: ArrayLike, acc: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         # contiguous float64 (a copy only if not already): the jitted passes see one layout
-        tt = np.ascontiguousarray(t, dtype=np.float64).reshape(-1)
-        g = np.ascontiguousarray(gyro, dtype=np.float64)
-        a = np.ascontiguousarray(acc, dtype=np.float64)
+        tt = np.asarray(t, dtype=np.float64, order="C").reshape(-1)
+        g = np.asarray(gyro, dtype=np.float64, order="C")
+        a = np.asarray(acc, dtype=np.float64, order="C")
         n = len(tt)
         if g.ndim != 2 or g.shape != (n, 3):
             raise InputError(f"gyro must have shape ({n}, 3), got {g.shape}")

@@ -28,7 +28,6 @@ from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
 from . import quaternion as quat
-from ._kernels import joseph_update
 from .core import Blocks, Estimator, euler_sigma
 from .errors import InputError
 from .tilt import levelling_rotation
@@ -200,16 +199,17 @@ def schmidt_update(
     held (their rows of the gain are zero) while their uncertainty and its correlations stay
     in P and so still widen the innovation covariance and the other states' σ. The Joseph form
     ``P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` is exact for any gain, so P stays the covariance
-    of the actual error; with no consider state this is the ordinary optimal update. The
-    products run in one jitted call (:func:`estimator._kernels.joseph_update`).
+    of the actual error; with no consider state this is the ordinary optimal update.
     """
-    held = np.zeros(len(x), dtype=np.bool_) if consider is None else consider
-    return joseph_update(np.ascontiguousarray(x, dtype=np.float64),
-                         np.ascontiguousarray(p, dtype=np.float64),
-                         np.ascontiguousarray(z, dtype=np.float64),
-                         np.ascontiguousarray(h, dtype=np.float64),
-                         np.ascontiguousarray(r, dtype=np.float64),
-                         np.ascontiguousarray(held, dtype=np.bool_))
+    ph = p @ h.T
+    s = h @ ph + r
+    k = np.linalg.solve(s, ph.T).T  # K = P Hᵀ S⁻¹ (S symmetric)
+    if consider is not None:
+        k[consider] = 0.0
+    x_new = x + k @ (z - h @ x)
+    ikh = np.eye(len(x)) - k @ h
+    p_new = ikh @ p @ ikh.T + k @ r @ k.T
+    return x_new, 0.5 * (p_new + p_new.T)
 
 
 def _drift_jacobian(f_g: FloatArray) -> FloatArray:

@@ -320,31 +320,3 @@ def test_block_attitudes_equal_the_quaternion_module(
                 want = quat.multiply1(quat.exp_map1(-e * tau[b, j]), want)
             want = want / np.sqrt(want @ want)
             np.testing.assert_allclose(row, want, rtol=0.0, atol=4e-16)  # 1-2 ulp
-
-
-@pytest.mark.parametrize("held", [(), (3, 4, 33, 34, 35)])
-def test_joseph_update_equals_the_numpy_formulation(held: tuple[int, ...]) -> None:
-    from estimator._kernels import joseph_update
-
-    rng = np.random.default_rng(12)
-    n, m = 36, 5
-    a = rng.normal(size=(n, n))
-    p = a @ a.T + np.eye(n)
-    h = rng.normal(size=(m, n))
-    r = np.diag(rng.uniform(0.5, 2.0, m))
-    x, z = rng.normal(size=n), rng.normal(size=m)
-    consider = np.zeros(n, dtype=bool)
-    consider[list(held)] = True
-    # the numpy formulation it replaces (filters.schmidt_update before it was jitted)
-    ph = p @ h.T
-    k = np.linalg.solve(h @ ph + r, ph.T).T
-    k[consider] = 0.0
-    want_x = x + k @ (z - h @ x)
-    ikh = np.eye(n) - k @ h
-    want_p = ikh @ p @ ikh.T + k @ r @ k.T
-    want_p = 0.5 * (want_p + want_p.T)
-    got_x, got_p = joseph_update(x, p, z, h, r, consider)
-    np.testing.assert_allclose(got_x, want_x, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(got_p, want_p, rtol=1e-13, atol=1e-13)
-    assert np.array_equal(got_x[consider], x[consider])
-    np.testing.assert_array_equal(got_p, got_p.T)
