@@ -113,7 +113,7 @@ def skew(v: FloatArray) -> FloatArray:
 
 NX = 36  # error-state size: φ, b, m, a, vec(δM), vec(G), pair-term biases and scales
 _EYE3 = np.eye(3)
-_OFF_DIAGONAL = np.ones((3, 3)) - np.eye(3)
+_OFF_DIAGONAL_M2 = -2.0 * (np.ones((3, 3)) - np.eye(3))  # ∂s_i/∂ω_j = 2 ω_j for j ≠ i
 # the drift's states b, m and vec(G), and P's block of them
 _DRIFT_STATES = np.ix_(np.r_[3:9, 21:30], np.r_[3:9, 21:30])
 
@@ -589,9 +589,10 @@ class StabplatEstimator(Estimator):
         self._align_blocks = 0
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
-        # per-sample noise (rad²/s²) of each pair term s_i = Δa_i / (2 L_i)
-        self._pair_term_sigma = (
-            math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / (2.0 * self.lever_arm_m))
+        # per-sample noise variance of each pair term s_i = Δa_i / (2 L_i) and of the gyros
+        self._two_lever = 2.0 * self.lever_arm_m
+        self._pair_term_var = (math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / self._two_lever) ** 2
+        self._gyro_var = m.gyro_sigma(self.rate_hz) ** 2
         # the pair-term scales are never told apart from the gyro scale (both scale the same
         # squares), so they are always consider states; the accelerometer bias only when the
         # platform turns too slowly to separate it from tilt
@@ -799,11 +800,11 @@ class StabplatEstimator(Estimator):
             w_raw = blocks.gyro_mean[b] - drift_now
             w = a_mat @ w_raw
             var_raw = np.maximum(blocks.gyro_sq_mean[b] - blocks.gyro_mean[b] ** 2, 0.0)
-            g_var = m.gyro_sigma(self.rate_hz) ** 2
+            g_var = self._gyro_var
             # E[ω_j²] = (mean)² + within-block variance of the signal (noise variance removed)
             wsq = w**2 + np.maximum((a_mat**2) @ var_raw - g_var, 0.0)
             pred = wsq.sum() - wsq + self._pair_bias  # s_i = |ω|² − ω_i² + p_i
-            jac = -2.0 * _OFF_DIAGONAL * w[None, :]  # ∂s_i/∂drift_j (true rate = w − δdrift)
+            jac = _OFF_DIAGONAL_M2 * w[None, :]  # ∂s_i/∂drift_j (true rate = w − δdrift)
             hz = np.zeros((3, NX))
             hz[:, 3:6] = jac
             hz[:, 6:9] = jac
@@ -813,12 +814,11 @@ class StabplatEstimator(Estimator):
             hz[:, 30:33] = _EYE3
             # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
             hz[:, 33:36] = np.diag(pred - self._pair_bias)
-            s_sigma = self._pair_term_sigma
             # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
             # k) and turn a varying specific force into a pair difference (0.71 % of it):
             # in vibration of several g that swamps the squares
-            vib = math.sqrt(2.0) * 5e-3 * float(blocks.f_std[b]) / (2.0 * self.lever_arm_m)
-            r_s = s_sigma**2 / n + vib**2
+            vib = math.sqrt(2.0) * 5e-3 * float(blocks.f_std[b]) / self._two_lever
+            r_s = self._pair_term_var / n + vib**2
             innov = blocks.pair_mean[b] - pred
             s_cov = np.diag(hz @ p @ hz.T) + r_s
             d2 = innov**2 / s_cov
