@@ -1,19 +1,31 @@
-"""Jitted loops of the estimator engine: block integrals and per-sample outputs.
+"""Jitted loops of the estimator engine: input checks, blocks, block attitudes, outputs.
 
-The gateway feeds the estimator 50 samples at a time. At that size the vectorised numpy of
-:mod:`estimator.core` spends most of its time in per-call overhead (dozens of small array
-operations per block), so the two per-sample passes run here instead, as plain loops:
+The gateway feeds the estimator 50 samples at a time and sleeps between calls. At that size
+the vectorised numpy of :mod:`estimator.core` spends most of its time in per-call overhead
+(dozens of small array operations, each slower still with cold caches), so the per-sample
+passes of a call run here instead, as plain loops, one jitted call each:
 
-- :func:`block_integrals`: the running sums ``S, tau, C, A, B`` of a block (docs/estimator.md,
-  "Integration"), in the same order of operations as the ``np.cumsum`` formulation they
-  replace, so the filter sees bit-identical inputs;
-- :func:`block_summaries`: the per-block means the filter's measurements use (specific force
-  mean and spread, gyro moments, pair terms) and ``F = ∫ f dt``, one pass per block;
-- :func:`sample_outputs`: each sample's attitude ``exp(−ω_ie τ) ⊗ q_start ⊗ exp(α')`` and its
-  gimbal angles, with the same formulas as :mod:`estimator.quaternion`.
+- :func:`check_samples`: finite values, strictly increasing time continuing after the last
+  call; the verdict names the first bad sample in the order the errors are reported;
+- :func:`stream_blocks`: the pending samples of the last incomplete block and the new ones
+  in padded per-block arrays (dt, the pair average and pair terms of :mod:`estimator.sixacc`
+  with the same operations), then :func:`block_integrals` (the running sums ``S, tau, C, A,
+  B`` of docs/estimator.md, "Integration", in the same order of operations as the
+  ``np.cumsum`` formulation they replace) and :func:`block_summaries` (the per-block means
+  the filter's measurements use and ``F = ∫ f dt``); the incomplete last block is left in the
+  caller's pending buffers. Bit-identical to the numpy formulation;
+- :func:`block_attitudes`: the attitude at mid-block and at the block's end for the filter
+  step, with :func:`estimator.quaternion.exp_map1`'s formulas (to 1 ulp: the 3 × 3 products
+  are summed left to right);
+- :func:`sample_outputs` / :func:`estimate_rows`: each sample's attitude
+  ``exp(−ω_ie τ) ⊗ q_start ⊗ exp(α')`` and its gimbal angles, with the same formulas as
+  :mod:`estimator.quaternion`; ``estimate_rows`` writes only the rows asked for, the angles
+  and σ in degrees as ``np.rad2deg`` gives them (bit-identical).
 
 Conventions: :mod:`estimator.quaternion` (Hamilton, scalar first, platform → ENU; gimbal
-order ``R = Rx·Ry·Rz``). Tests compare both kernels with the numpy reference.
+order ``R = Rx·Ry·Rz``). Tests compare every kernel with the numpy formulation it replaces
+(tests/estimator/test_estimator_kernels.py). The filter's own maths (the Kalman step) stays in
+numpy. These functions keep no state: the pending buffers belong to the caller.
 """
 from __future__ import annotations
 

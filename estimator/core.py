@@ -6,9 +6,11 @@ result never depends on how the input was chunked: the streaming and the offline
 same code (tests check that they agree). Inside a block the attitude is integrated at the full
 sample rate with the coning-compensated rotation vector of :mod:`estimator.integration`; the
 drift estimate only changes at block ends, which makes the block's integrals *linear* in the
-drift and lets the whole chunk be integrated in vectorised numpy while the filter steps once per
-block. A method (``gyro``, ``paper``, ``stabplat``) supplies only ``_step``: what happens at the
-end of a block.
+drift and lets the whole chunk be integrated in one pass (the jitted loops of
+:mod:`estimator._kernels`) while the filter steps once per block. The samples of the last,
+incomplete block are kept as pending (as the block arrays hold them) and re-run with the next
+chunk; each call outputs the rows of its own samples. A method (``gyro``, ``paper``,
+``stabplat``) supplies only ``_step``: what happens at the end of a block.
 
 Conventions: :mod:`estimator.quaternion`. Sample ``k``'s gyro rate is held over
 ``(t_{k−1}, t_k]`` and the attitude reported at ``t_k`` includes it. This module must never
