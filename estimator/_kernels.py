@@ -1,19 +1,31 @@
-"""Jitted loops of the estimator engine: block integrals and per-sample outputs.
+"""Jitted loops of the estimator engine: input checks, blocks, block attitudes, outputs.
 
-The gateway feeds the estimator 50 samples at a time. At that size the vectorised numpy of
-:mod:`estimator.core` spends most of its time in per-call overhead (dozens of small array
-operations per block), so the two per-sample passes run here instead, as plain loops:
+The gateway feeds the estimator 50 samples at a time and sleeps between calls. At that size
+the vectorised numpy of :mod:`estimator.core` spends most of its time in per-call overhead
+(dozens of small array operations, each slower still with cold caches), so the per-sample
+passes of a call run here instead, as plain loops, one jitted call each:
 
-- :func:`block_integrals`: the running sums ``S, tau, C, A, B`` of a block (docs/estimator.md,
-  "Integration"), in the same order of operations as the ``np.cumsum`` formulation they
-  replace, so the filter sees bit-identical inputs;
-- :func:`block_summaries`: the per-block means the filter's measurements use (specific force
-  mean and spread, gyro moments, pair terms) and ``F = ∫ f dt``, one pass per block;
-- :func:`sample_outputs`: each sample's attitude ``exp(−ω_ie τ) ⊗ q_start ⊗ exp(α')`` and its
-  gimbal angles, with the same formulas as :mod:`estimator.quaternion`.
+- :func:`check_samples`: finite values, strictly increasing time continuing after the last
+  call; the verdict names the first bad sample in the order the errors are reported;
+- :func:`stream_blocks`: the pending samples of the last incomplete block and the new ones
+  in padded per-block arrays (dt, the pair average and pair terms of :mod:`estimator.sixacc`
+  with the same operations), then :func:`block_integrals` (the running sums ``S, tau, C, A,
+  B`` of docs/estimator.md, "Integration", in the same order of operations as the
+  ``np.cumsum`` formulation they replace) and :func:`block_summaries` (the per-block means
+  the filter's measurements use and ``F = ∫ f dt``); the incomplete last block is left in the
+  caller's pending buffers. Bit-identical to the numpy formulation;
+- :func:`block_attitudes`: the attitude at mid-block and at the block's end for the filter
+  step, with :func:`estimator.quaternion.exp_map1`'s formulas (to 1 ulp: the 3 × 3 products
+  are summed left to right);
+- :func:`sample_outputs` / :func:`estimate_rows`: each sample's attitude
+  ``exp(−ω_ie τ) ⊗ q_start ⊗ exp(α')`` and its gimbal angles, with the same formulas as
+  :mod:`estimator.quaternion`; ``estimate_rows`` writes only the rows asked for, the angles
+  and σ in degrees as ``np.rad2deg`` gives them (bit-identical).
 
 Conventions: :mod:`estimator.quaternion` (Hamilton, scalar first, platform → ENU; gimbal
-order ``R = Rx·Ry·Rz``). Tests compare both kernels with the numpy reference.
+order ``R = Rx·Ry·Rz``). Tests compare every kernel with the numpy formulation it replaces
+(tests/estimator/test_estimator_kernels.py). The filter's own maths (the Kalman step) stays in
+numpy. These functions keep no state: the pending buffers belong to the caller.
 """
 from __future__ import annotations
 
@@ -23,9 +35,54 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["block_integrals", "block_summaries", "sample_outputs"]
+__all__ = [
+    "check_samples",
+    "stream_blocks",
+    "block_integrals",
+    "block_summaries",
+    "block_attitudes",
+    "sample_outputs",
+    "estimate_rows",
+]
 
 FloatArray = NDArray[np.float64]
+
+
+# check_samples' verdicts: what is wrong with the first bad sample
+SAMPLES_OK = 0
+T_NOT_FINITE = 1
+GYRO_NOT_FINITE = 2
+ACC_NOT_FINITE = 3
+T_NOT_AFTER_LAST = 4
+T_NOT_INCREASING = 5
+
+
+@njit(cache=True)
+def check_samples(
+    t: FloatArray, gyro: FloatArray, acc: FloatArray, t_last: float
+) -> tuple[int, int]:
+    """``(verdict, sample)`` for ``t (n,)``, ``gyro (n, 3)``, ``acc (n, c)``: ``(SAMPLES_OK, 0)``
+    or what is wrong and the first sample where it is, in the order the errors are reported:
+    a non-finite ``t``, then ``gyro``, then ``acc`` value, then ``t[0] <= t_last`` (``t_last``
+    NaN: no earlier sample), then a time not after the one before it."""
+    n = t.shape[0]
+    for i in range(n):
+        if not math.isfinite(t[i]):
+            return T_NOT_FINITE, i
+    for i in range(n):
+        for c in range(gyro.shape[1]):
+            if not math.isfinite(gyro[i, c]):
+                return GYRO_NOT_FINITE, i
+    for i in range(n):
+        for c in range(acc.shape[1]):
+            if not math.isfinite(acc[i, c]):
+                return ACC_NOT_FINITE, i
+    if n and t[0] <= t_last:
+        return T_NOT_AFTER_LAST, 0
+    for i in range(1, n):
+        if not t[i] > t[i - 1]:
+            return T_NOT_INCREASING, i
+    return SAMPLES_OK, 0
 
 
 @njit(cache=True)
@@ -128,6 +185,163 @@ def block_summaries(
 
 
 @njit(cache=True)
+def stream_blocks(
+    t: FloatArray, gyro: FloatArray, acc: FloatArray, t_prev: float, lever_arm_m: FloatArray,
+    k: int, pend_g: FloatArray, pend_f: FloatArray, pend_s: FloatArray, pend_dt: FloatArray,
+    n_pend: int,
+) -> tuple[
+    FloatArray, FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, FloatArray,
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+    FloatArray, FloatArray, NDArray[np.int64], int,
+]:
+    """The per-block arrays of ``n_pend`` pending samples followed by the new ``t (n,)`` s,
+    ``gyro (n, 3)`` rad/s, ``acc (n, 6)`` or ``(n, 3)`` m/s², in blocks of ``k`` samples.
+
+    Returns ``(gyro, f, dt, valid, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
+    gyro_std, pair_mean, count, n_pend')`` in the shapes of ``Blocks``. Per new sample:
+    ``dt = min(t − t_before, 0.25)`` with ``t_prev`` before the first; a six-accelerometer row
+    gives the centre specific force ``f = ½ (a_p + a_n)`` and the pair terms
+    ``s = (a_n − a_p) / (2 L)`` (:func:`estimator.sixacc.pair_average` and
+    :func:`~estimator.sixacc.pair_terms`: the same operations, bit-identical); padding is zero.
+    The pending samples come in as the block arrays held them (``pend_g``, ``pend_f``,
+    ``pend_s (k, 3)``, ``pend_dt (k,)``, the first ``n_pend`` rows); on return those buffers
+    hold the samples of the incomplete last block, ``n_pend'`` of them, for the next call. The
+    integrals and means are
+    :func:`block_integrals` and :func:`block_summaries` of the result.
+    """
+    n_new = t.shape[0]
+    n = n_pend + n_new
+    nb = (n + k - 1) // k
+    six = acc.shape[1] == 6
+    g3 = np.zeros((nb, k, 3))
+    f3 = np.zeros((nb, k, 3))
+    s3 = np.zeros((nb if six else 0, k, 3))
+    d2 = np.zeros((nb, k))
+    valid = np.zeros((nb, k), dtype=np.bool_)
+    for j in range(n_pend):  # fewer than k: all in block 0
+        for c in range(3):
+            g3[0, j, c] = pend_g[j, c]
+            f3[0, j, c] = pend_f[j, c]
+            if six:
+                s3[0, j, c] = pend_s[j, c]
+        d2[0, j] = pend_dt[j]
+        valid[0, j] = True
+    before = t_prev
+    for m in range(n_new):
+        i = n_pend + m
+        b = i // k
+        j = i - b * k
+        for c in range(3):
+            g3[b, j, c] = gyro[m, c]
+            if six:
+                ap, an = acc[m, 2 * c], acc[m, 2 * c + 1]
+                f3[b, j, c] = 0.5 * (ap + an)  # eq. 2, pair average
+                s3[b, j, c] = (an - ap) / (2.0 * lever_arm_m[c])  # eq. 2, pair difference
+            else:
+                f3[b, j, c] = acc[m, c]
+        # jitter is fine, but a gap is not integrated as if the last rate held through it
+        d2[b, j] = min(t[m] - before, 0.25)
+        before = t[m]
+        valid[b, j] = True
+    # valid samples come first in each block (padding only at the end of the last)
+    count = np.full(nb, k, dtype=np.int64)
+    count[nb - 1] = n - (nb - 1) * k
+    n_left = n % k
+    for j in range(n_left):
+        for c in range(3):
+            pend_g[j, c] = g3[nb - 1, j, c]
+            pend_f[j, c] = f3[nb - 1, j, c]
+            if six:
+                pend_s[j, c] = s3[nb - 1, j, c]
+        pend_dt[j] = d2[nb - 1, j]
+    S = np.empty((nb, k, 3))
+    C = np.empty((nb, k, 3))
+    A = np.empty((nb, k, 3))
+    B = np.empty((nb, k, 3))
+    tau = np.empty((nb, k))
+    block_integrals(g3, d2, S, tau, C, A, B)
+    F = np.empty((nb, k, 3))
+    f_mean = np.empty((nb, 3))
+    gyro_mean = np.empty((nb, 3))
+    gyro_sq_mean = np.empty((nb, 3))
+    pair_mean = np.empty((nb, 3))
+    f_std = np.empty(nb)
+    gyro_std = np.empty(nb)
+    block_summaries(g3, f3, d2, s3, count, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
+                    gyro_std, pair_mean)
+    return (g3, f3, d2, valid, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
+            gyro_std, pair_mean, count, n_left)
+
+
+@njit(cache=True)
+def _exp_map1(x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """:func:`estimator.quaternion.exp_map1` of ``(x, y, z)`` rad, the same operations."""
+    a = math.sqrt(x * x + y * y + z * z)
+    if a < 1e-4:
+        a2 = a * a
+        s, c = 0.5 - a2 / 48.0, 1.0 - a2 / 8.0 + a2 * a2 / 384.0
+    else:
+        s, c = math.sin(0.5 * a) / a, math.cos(0.5 * a)
+    return c, s * x, s * y, s * z
+
+
+@njit(cache=True)
+def _multiply1(
+    pw: float, px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float
+) -> tuple[float, float, float, float]:
+    """:func:`estimator.quaternion.multiply1` ``p ⊗ q``, the same operations."""
+    return (pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw)
+
+
+@njit(cache=True)
+def block_attitudes(
+    S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray, F: FloatArray,
+    b: int, j_mid: int, j_end: int, beta: FloatArray, gsens: FloatArray, gain: FloatArray,
+    q0: FloatArray, earth: FloatArray,
+) -> FloatArray:
+    """The attitudes ``(2, 4)`` at samples ``j_mid`` and ``j_end`` of block ``b`` from ``q0``
+    ``(4,)`` at its start, for the filter step: ``exp(−ω_ie τ) ⊗ q0 ⊗ exp(A (α' − G F))``,
+    normalised, with ``α' = S − β τ + C − ½ (A × β + β × B)`` (``Blocks.alpha``), drift
+    ``beta (3,)``, g-sensitivity ``gsens (3, 3)`` and gain ``gain (3, 3)`` always applied.
+    Unlike :func:`sample_outputs` the exponentials are exact (:func:`~estimator.quaternion.
+    exp_map1`'s formulas and operation order); the 3 × 3 products and the norm are summed
+    left to right, where numpy's ``@`` may round differently (1 ulp).
+    """
+    out = np.empty((2, 4))
+    be0, be1, be2 = beta[0], beta[1], beta[2]
+    for r in range(2):
+        j = j_mid if r == 0 else j_end
+        ta = tau[b, j]
+        a_0, a_1, a_2 = A[b, j, 0], A[b, j, 1], A[b, j, 2]
+        b_0, b_1, b_2 = B[b, j, 0], B[b, j, 1], B[b, j, 2]
+        # α' − G F, as Blocks.alpha: cross1(A, β) + cross1(β, B)
+        v0 = (S[b, j, 0] - be0 * ta + C[b, j, 0]
+              - 0.5 * ((a_1 * be2 - a_2 * be1) + (be1 * b_2 - be2 * b_1)))
+        v1 = (S[b, j, 1] - be1 * ta + C[b, j, 1]
+              - 0.5 * ((a_2 * be0 - a_0 * be2) + (be2 * b_0 - be0 * b_2)))
+        v2 = (S[b, j, 2] - be2 * ta + C[b, j, 2]
+              - 0.5 * ((a_0 * be1 - a_1 * be0) + (be0 * b_1 - be1 * b_0)))
+        f0, f1, f2 = F[b, j, 0], F[b, j, 1], F[b, j, 2]
+        v0 -= gsens[0, 0] * f0 + gsens[0, 1] * f1 + gsens[0, 2] * f2
+        v1 -= gsens[1, 0] * f0 + gsens[1, 1] * f1 + gsens[1, 2] * f2
+        v2 -= gsens[2, 0] * f0 + gsens[2, 1] * f1 + gsens[2, 2] * f2
+        w0 = gain[0, 0] * v0 + gain[0, 1] * v1 + gain[0, 2] * v2
+        w1 = gain[1, 0] * v0 + gain[1, 1] * v1 + gain[1, 2] * v2
+        w2 = gain[2, 0] * v0 + gain[2, 1] * v1 + gain[2, 2] * v2
+        ew, ex, ey, ez = _exp_map1(w0, w1, w2)
+        qw, qx, qy, qz = _multiply1(q0[0], q0[1], q0[2], q0[3], ew, ex, ey, ez)
+        if earth[0] != 0.0 or earth[1] != 0.0 or earth[2] != 0.0:
+            ew, ex, ey, ez = _exp_map1(-earth[0] * ta, -earth[1] * ta, -earth[2] * ta)
+            qw, qx, qy, qz = _multiply1(ew, ex, ey, ez, qw, qx, qy, qz)
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        out[r, 0], out[r, 1], out[r, 2], out[r, 3] = qw / norm, qx / norm, qy / norm, qz / norm
+    return out
+
+
+@njit(cache=True)
 def _gain_is_identity(gain: FloatArray) -> bool:
     """``np.allclose(gain, I)`` (rtol 1e-5, atol 1e-8) over every block."""
     for b in range(gain.shape[0]):
@@ -156,6 +370,50 @@ def sample_outputs(
     ``allclose`` of I; ``q = exp(−ω_ie τ) ⊗ q_start[b] ⊗ exp(α')``, normalised. The drift
     removed from sample ``j`` is ``β + G f_j``; the rate is ``A_b (ω_j − β − G f_j)``.
     """
+    _sample_rows(S, tau, C, A, B, gyro, beta, gain, gsens, F, f, q_start, earth, 0, n, 1.0,
+                 q_out, euler_out, rate_out, drift_out)
+
+
+@njit(cache=True)
+def estimate_rows(
+    S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
+    gyro: FloatArray, beta: FloatArray, gain: FloatArray, gsens: FloatArray, F: FloatArray,
+    f: FloatArray, q_start: FloatArray, sigma: FloatArray, earth: FloatArray, first: int,
+    n: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The output rows ``first..n−1`` of the blocks: ``(q, euler_deg, sigma_deg, rate, drift)``,
+    each ``(n − first, ·)``, as :func:`sample_outputs` gives them but with the gimbal angles in
+    degrees, and each sample's 1-σ ``sigma_deg`` (its block's ``sigma (nb, 3)`` rad). Degrees
+    are ``rad · (180/π)``, as ``np.rad2deg``: bit-identical. The streaming ``update`` asks only
+    for its new samples: the pending ones at the start were output by the calls before it.
+    """
+    m = n - first
+    q = np.empty((m, 4))
+    euler = np.empty((m, 3))
+    sigma_deg = np.empty((m, 3))
+    rate = np.empty((m, 3))
+    drift = np.empty((m, 3))
+    to_deg = 180.0 / np.pi
+    _sample_rows(S, tau, C, A, B, gyro, beta, gain, gsens, F, f, q_start, earth, first, n,
+                 to_deg, q, euler, rate, drift)
+    k = tau.shape[1]
+    for r in range(m):
+        b = (first + r) // k
+        sigma_deg[r, 0] = sigma[b, 0] * to_deg
+        sigma_deg[r, 1] = sigma[b, 1] * to_deg
+        sigma_deg[r, 2] = sigma[b, 2] * to_deg
+    return q, euler, sigma_deg, rate, drift
+
+
+@njit(cache=True)
+def _sample_rows(
+    S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
+    gyro: FloatArray, beta: FloatArray, gain: FloatArray, gsens: FloatArray, F: FloatArray,
+    f: FloatArray, q_start: FloatArray, earth: FloatArray, first: int, n: int, angle_scale: float,
+    q_out: FloatArray, euler_out: FloatArray, rate_out: FloatArray, drift_out: FloatArray,
+) -> None:
+    """:func:`sample_outputs` for the samples ``first..n−1`` (written from row 0), the gimbal
+    angles multiplied by ``angle_scale`` (1.0: radians, exactly)."""
     nb, k = tau.shape
     use_gain = not _gain_is_identity(gain)
     with_g = False
@@ -173,6 +431,10 @@ def sample_outputs(
         for j in range(k):
             if i >= n:
                 return
+            if i < first:  # a pending sample, output by an earlier call
+                i += 1
+                continue
+            o = i - first
             ta = tau[b, j]
             a_0, a_1, a_2 = A[b, j, 0], A[b, j, 1], A[b, j, 2]
             b_0, b_1, b_2 = B[b, j, 0], B[b, j, 1], B[b, j, 2]
@@ -192,7 +454,7 @@ def sample_outputs(
                 r0 += gm[0, 0] * f[b, j, 0] + gm[0, 1] * f[b, j, 1] + gm[0, 2] * f[b, j, 2]
                 r1 += gm[1, 0] * f[b, j, 0] + gm[1, 1] * f[b, j, 1] + gm[1, 2] * f[b, j, 2]
                 r2 += gm[2, 0] * f[b, j, 0] + gm[2, 1] * f[b, j, 1] + gm[2, 2] * f[b, j, 2]
-            drift_out[i, 0], drift_out[i, 1], drift_out[i, 2] = r0, r1, r2
+            drift_out[o, 0], drift_out[o, 1], drift_out[o, 2] = r0, r1, r2
             g0 = gyro[b, j, 0] - r0
             g1 = gyro[b, j, 1] - r1
             g2 = gyro[b, j, 2] - r2
@@ -202,9 +464,9 @@ def sample_outputs(
                               m[1, 0] * v0 + m[1, 1] * v1 + m[1, 2] * v2,
                               m[2, 0] * v0 + m[2, 1] * v1 + m[2, 2] * v2)
             m = gain[b]
-            rate_out[i, 0] = m[0, 0] * g0 + m[0, 1] * g1 + m[0, 2] * g2
-            rate_out[i, 1] = m[1, 0] * g0 + m[1, 1] * g1 + m[1, 2] * g2
-            rate_out[i, 2] = m[2, 0] * g0 + m[2, 1] * g1 + m[2, 2] * g2
+            rate_out[o, 0] = m[0, 0] * g0 + m[0, 1] * g1 + m[0, 2] * g2
+            rate_out[o, 1] = m[1, 0] * g0 + m[1, 1] * g1 + m[1, 2] * g2
+            rate_out[o, 2] = m[2, 0] * g0 + m[2, 1] * g1 + m[2, 2] * g2
             # exp(α'/2), as quaternion.exp_map: sin(a/2)/a = ½ sinc(a / 2π)
             angle = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
             y = np.pi * (angle * inv2pi if angle != 0.0 else 1.0e-20)
@@ -222,14 +484,14 @@ def sample_outputs(
                                   qz + hx * qy - hy * qx + hz * qw)
             norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
             qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
-            q_out[i, 0], q_out[i, 1], q_out[i, 2], q_out[i, 3] = qw, qx, qy, qz
+            q_out[o, 0], q_out[o, 1], q_out[o, 2], q_out[o, 3] = qw, qx, qy, qz
             # gimbal angles (quaternion.to_euler: R = Rx·Ry·Rz)
             r02 = 2.0 * (qx * qz + qw * qy)
             r12 = 2.0 * (qy * qz - qw * qx)
             r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
             r01 = 2.0 * (qx * qy - qw * qz)
             r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-            euler_out[i, 0] = math.atan2(-r12, r22)
-            euler_out[i, 1] = math.asin(min(max(r02, -1.0), 1.0))
-            euler_out[i, 2] = math.atan2(-r01, r00)
+            euler_out[o, 0] = math.atan2(-r12, r22) * angle_scale
+            euler_out[o, 1] = math.asin(min(max(r02, -1.0), 1.0)) * angle_scale
+            euler_out[o, 2] = math.atan2(-r01, r00) * angle_scale
             i += 1
