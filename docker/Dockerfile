@@ -8,7 +8,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     STABPLAT_CONFIG_FILE=/data/stabplat.toml \
-    STABPLAT_HTTP__HOST=0.0.0.0
+    STABPLAT_HTTP__HOST=0.0.0.0 \
+    NUMBA_CACHE_DIR=/var/cache/stabplat/numba
 
 WORKDIR /app
 
@@ -21,10 +22,13 @@ COPY gateway ./gateway
 COPY examples ./examples
 RUN pip install --no-cache-dir . \
     && useradd --create-home --uid 10001 --groups dialout stabplat \
-    && mkdir -p /data \
-    && chown stabplat:stabplat /data
+    && mkdir -p /data "$NUMBA_CACHE_DIR" \
+    && chown stabplat:stabplat /data "$NUMBA_CACHE_DIR"
 
 USER 10001
+# Compile the jitted kernels into the image (site-packages is read-only to the user, hence
+# NUMBA_CACHE_DIR): a fresh container starts in under a second instead of about ten.
+RUN python -c "from estimator import make_estimator; from gateway.pipeline import warm_up_kernels; from simulator.offline import simulate; warm_up_kernels(lambda r: make_estimator('stabplat', rate_hz=r)); simulate('static', 0.5, 1)"
 VOLUME ["/data"]
 EXPOSE 8000 7447
 

@@ -54,6 +54,7 @@ __all__ = [
     "Pipeline",
     "EstimatorLike",
     "RateWindow",
+    "warm_up_kernels",
 ]
 
 log = logging.getLogger(__name__)
@@ -329,16 +330,9 @@ class Pipeline:
         self._thread.start()
 
     def _warm_up(self) -> None:
-        """Run every jitted kernel of the reader's path once before the first frame: the
-        decoder's and calibration's, and the estimator's on a still second of samples (its
-        own fresh instance, thrown away)."""
         started = time.perf_counter()
         try:
-            _kernels.warm_up()
-            n = int(self.sample_rate_hz) + 1
-            t = np.arange(1, n + 1) / self.sample_rate_hz
-            acc = np.tile([0.0, 0.0, 0.0, 0.0, 9.81, 9.81], (n, 1))
-            self._estimator_factory(self.sample_rate_hz).update(t, np.zeros((n, 3)), acc)
+            warm_up_kernels(self._estimator_factory, self.sample_rate_hz)
         except Exception:  # a warm-up is an optimisation: the live path reports real errors
             log.exception("warming up the jitted kernels failed")
         log.debug("kernels warm in %.2f s", time.perf_counter() - started)
@@ -531,6 +525,24 @@ class Pipeline:
             f"Pipeline(link={self.link!r}, samples={self.counters.samples}, "
             f"decoder={self.decoder!r}, clock={self.clock!r})"
         )
+
+
+def warm_up_kernels(
+    estimator_factory: Callable[[float], EstimatorLike], rate_hz: float = 5000.0
+) -> None:
+    """Run every jitted kernel of the reader's path once, so that none compiles on the data
+    path: the decoder's and calibration's, and the estimator's (a fresh instance, thrown away)
+    on a still second of samples and then a 50-sample chunk, as the pipeline feeds it. With an
+    empty numba cache this takes about 10 s; from the cache, well under one. The container
+    image runs it at build time (docker/Dockerfile)."""
+    _kernels.warm_up()
+    n = int(rate_hz) + 51
+    t = np.arange(1, n + 1) / rate_hz
+    acc = np.tile([0.0, 0.0, 0.0, 0.0, 9.81, 9.81], (n, 1))
+    gyro = np.zeros((n, 3))
+    estimator = estimator_factory(rate_hz)
+    estimator.update(t[:-50], gyro[:-50], acc[:-50])
+    estimator.update(t[-50:], gyro[-50:], acc[-50:])
 
 
 def _worth_logging(count: int) -> bool:
