@@ -29,7 +29,9 @@ def test_quat_from_euler_is_rx_ry_rz(roll: float, pitch: float, az: float) -> No
     expected = Rotation.from_euler("XYZ", [roll, pitch, az])  # intrinsic X-Y'-Z''
     assert np.allclose(_scipy(q).as_matrix(), expected.as_matrix(), atol=1e-12)
     back = k.euler_from_quat(*q)
-    assert np.allclose(back, (roll, pitch, az), atol=1e-9)
+    # roll and azimuth come back in (-pi, pi]: -pi and pi are the same angle
+    wrapped = np.angle(np.exp(1j * (np.asarray(back) - (roll, pitch, az))))
+    assert np.allclose(wrapped, 0.0, atol=1e-9)
     assert np.allclose(quat.from_euler([roll, pitch, az]), q, atol=1e-15)
     assert np.allclose(quat.to_euler(q), back, atol=1e-12)
 
