@@ -11,7 +11,9 @@ import ast
 import contextlib
 import math
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -189,15 +191,40 @@ def _run(args: argparse.Namespace) -> int:
 
 def _live(args: argparse.Namespace, params: dict[str, Any]) -> int:
     from protocol import PARAM_SPECS, Param
-    from simulator.board import Board
-    from simulator.errors import SimulatorError
-    from simulator.transports import PtyServer, TcpServer
 
     spec = PARAM_SPECS[Param.SAMPLE_RATE_HZ]
     if not spec.minimum <= args.rate <= spec.maximum:
         print(f"stabplat sim: a live board samples at {spec.minimum:.0f}..{spec.maximum:.0f} Hz "
               f"(SAMPLE_RATE_HZ), got --rate {args.rate:g}", file=sys.stderr)
         return 2
+    # Ctrl-C and SIGTERM (docker stop) end the serving loop by a handler, not by a
+    # KeyboardInterrupt that may land anywhere; installing it also undoes a SIGINT that was
+    # ignored when this process started (an ignored signal is inherited across exec).
+    stop = threading.Event()
+    previous = _on_stop_signals(stop)
+    try:
+        return _serve(args, params, stop)
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _on_stop_signals(stop: threading.Event) -> dict[int, Any]:
+    """Make SIGINT and SIGTERM set ``stop``; returns the handlers they had (none off the
+    main thread, where signals cannot be handled)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    previous: dict[int, Any] = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        previous[signum] = signal.signal(signum, lambda *_: stop.set())
+    return previous
+
+
+def _serve(args: argparse.Namespace, params: dict[str, Any], stop: threading.Event) -> int:
+    from simulator.board import Board
+    from simulator.errors import SimulatorError
+    from simulator.transports import PtyServer, TcpServer
+
     try:
         board = Board(args.scenario, seed=args.seed, rate_hz=args.rate, batch=args.batch,
                       **params)
@@ -213,5 +240,6 @@ def _live(args: argparse.Namespace, params: dict[str, Any]) -> int:
         print(f"stabplat sim: {exc}", file=sys.stderr)
         return 2
     with server, contextlib.suppress(KeyboardInterrupt):
-        server.serve_forever()
+        while not stop.wait(0.2):
+            pass
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 import serial
 
 from protocol import Ack, Decoder, Encoder, Heartbeat, ModeAction, ModeCommand, Status, Telemetry
@@ -72,16 +73,26 @@ def test_tcp_reached_by_pyserial_socket_url() -> None:
                 port.close()
 
 
-def test_cli_serves_a_pty_until_interrupted() -> None:
-    """`stabplat sim --pty` prints a path that pyserial opens; Ctrl-C ends it cleanly."""
+@pytest.mark.parametrize(
+    ("stop", "inherited_ignore"),
+    [("SIGINT", False), ("SIGINT", True), ("SIGTERM", False)],
+)
+def test_cli_serves_a_pty_until_interrupted(stop: str, inherited_ignore: bool) -> None:
+    """`stabplat sim --pty` prints a path that pyserial opens; Ctrl-C or SIGTERM ends it
+    cleanly, also when the process started with SIGINT ignored (inherited from its parent,
+    as it can be under a test runner or a shell's background job)."""
     import signal
     import subprocess
     import sys
 
+    def ignore_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
     proc = subprocess.Popen(
         [sys.executable, "-c", "from gateway.cli import main; raise SystemExit(main())",
          "sim", "--pty", "--scenario", "ship"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        preexec_fn=ignore_sigint if inherited_ignore else None,
     )
     try:
         assert proc.stdout is not None
@@ -89,7 +100,7 @@ def test_cli_serves_a_pty_until_interrupted() -> None:
         assert path.startswith("/dev/"), path
         with serial.Serial(path, timeout=0.2) as port:
             assert _collect(lambda: port.read(4096), Telemetry, seconds=10.0)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(getattr(signal, stop))
         assert proc.wait(timeout=10) == 0
     finally:
         if proc.poll() is None:
