@@ -472,16 +472,10 @@ def _sample_rows(
             y = np.pi * (angle * inv2pi if angle != 0.0 else 1.0e-20)
             s = 0.5 * (math.sin(y) / y)
             ew, ex, ey, ez = math.cos(0.5 * angle), s * v0, s * v1, s * v2
-            qw = pw * ew - px * ex - py * ey - pz * ez
-            qx = pw * ex + px * ew + py * ez - pz * ey
-            qy = pw * ey - px * ez + py * ew + pz * ex
-            qz = pw * ez + px * ey - py * ex + pz * ew
+            qw, qx, qy, qz = _multiply1(pw, px, py, pz, ew, ex, ey, ez)
             if has_earth:  # exp(−ω_ie τ) to first order (ω_ie τ < 1e-5 rad)
                 hx, hy, hz = -0.5 * earth[0] * ta, -0.5 * earth[1] * ta, -0.5 * earth[2] * ta
-                qw, qx, qy, qz = (qw - hx * qx - hy * qy - hz * qz,
-                                  qx + hx * qw + hy * qz - hz * qy,
-                                  qy - hx * qz + hy * qw + hz * qx,
-                                  qz + hx * qy - hy * qx + hz * qw)
+                qw, qx, qy, qz = _multiply1(1.0, hx, hy, hz, qw, qx, qy, qz)
             norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
             qw, qx, qy, qz = qw / norm, qx / norm, qy / norm, qz / norm
             q_out[o, 0], q_out[o, 1], q_out[o, 2], q_out[o, 3] = qw, qx, qy, qz
