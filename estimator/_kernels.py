@@ -188,7 +188,7 @@ def block_summaries(
 def stream_blocks(
     t: FloatArray, gyro: FloatArray, acc: FloatArray, t_prev: float, lever_arm_m: FloatArray,
     k: int, pend_g: FloatArray, pend_f: FloatArray, pend_s: FloatArray, pend_dt: FloatArray,
-    n_pend: int,
+    n_pend: int, prior: FloatArray, lead_g: float, lead_a: float,
 ) -> tuple[
     FloatArray, FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, FloatArray,
     FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
@@ -208,6 +208,17 @@ def stream_blocks(
     hold the samples of the incomplete last block, ``n_pend'`` of them, for the next call. The
     integrals and means are
     :func:`block_integrals` and :func:`block_summaries` of the result.
+
+    Sensor lag (``lead_g``, ``lead_a`` s: the time constants of the gyros' and the
+    accelerometers' first-order output filters, 0 for none). A first-order lag ``τ ẏ + y = x``
+    is undone by ``x = y + τ ẏ``, whose integral over a sample is ``y dt + τ Δy``: the
+    integrals take ``θ_j = ω_j dt_j + lead_g (ω_j − ω_{j−1})``, and the block means of gyro,
+    specific force and pair terms are shifted by ``lead (y_last − y_prior) / T`` (``T`` the
+    block's duration; the RMS deviations stay those of the samples). No sample is
+    differentiated, so the sensor noise is not amplified. ``prior (3, 3)``: the gyro,
+    specific force and pair terms of the sample before the first pending one (NaN before
+    any sample: the first sample then stands for its own predecessor); updated in place for
+    the next call. With both leads 0 the result is bit for bit that without them.
     """
     n_new = t.shape[0]
     n = n_pend + n_new
@@ -254,12 +265,34 @@ def stream_blocks(
             if six:
                 pend_s[j, c] = s3[nb - 1, j, c]
         pend_dt[j] = d2[nb - 1, j]
+    if math.isnan(prior[0, 0]):  # the first sample ever: its own predecessor
+        for c in range(3):
+            prior[0, c] = g3[0, 0, c]
+            prior[1, c] = f3[0, 0, c]
+            prior[2, c] = s3[0, 0, c] if six else 0.0
+    # prev[b]: the gyro, specific force and pair terms before block b's first sample
+    prev = np.empty((nb, 3, 3))
+    for c in range(3):
+        for r in range(3):
+            prev[0, r, c] = prior[r, c]
+        for b in range(1, nb):
+            prev[b, 0, c] = g3[b - 1, k - 1, c]
+            prev[b, 1, c] = f3[b - 1, k - 1, c]
+            prev[b, 2, c] = s3[b - 1, k - 1, c] if six else 0.0
+    g_int = g3
+    if lead_g != 0.0:  # the rate whose sample integral is ω dt + τ Δω
+        g_int = g3.copy()
+        for b in range(nb):
+            for j in range(count[b]):
+                for c in range(3):
+                    last = prev[b, 0, c] if j == 0 else g3[b, j - 1, c]
+                    g_int[b, j, c] += lead_g * (g3[b, j, c] - last) / d2[b, j]
     S = np.empty((nb, k, 3))
     C = np.empty((nb, k, 3))
     A = np.empty((nb, k, 3))
     B = np.empty((nb, k, 3))
     tau = np.empty((nb, k))
-    block_integrals(g3, d2, S, tau, C, A, B)
+    block_integrals(g_int, d2, S, tau, C, A, B)
     F = np.empty((nb, k, 3))
     f_mean = np.empty((nb, 3))
     gyro_mean = np.empty((nb, 3))
@@ -269,6 +302,27 @@ def stream_blocks(
     gyro_std = np.empty(nb)
     block_summaries(g3, f3, d2, s3, count, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
                     gyro_std, pair_mean)
+    if lead_g != 0.0 or lead_a != 0.0:
+        for b in range(nb):
+            last = count[b] - 1
+            span = tau[b, last]
+            if span <= 0.0:
+                continue
+            for c in range(3):
+                gm = gyro_mean[b, c]
+                shifted = gm + lead_g * (g3[b, last, c] - prev[b, 0, c]) / span
+                gyro_sq_mean[b, c] += shifted * shifted - gm * gm  # the variance stays
+                gyro_mean[b, c] = shifted
+                f_mean[b, c] += lead_a * (f3[b, last, c] - prev[b, 1, c]) / span
+                if six:
+                    pair_mean[b, c] += lead_a * (s3[b, last, c] - prev[b, 2, c]) / span
+    # the predecessor of the next call's first pending sample
+    p = n - n_left - 1
+    if p >= 0:
+        for c in range(3):
+            prior[0, c] = g3[p // k, p % k, c]
+            prior[1, c] = f3[p // k, p % k, c]
+            prior[2, c] = s3[p // k, p % k, c] if six else 0.0
     return (g3, f3, d2, valid, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
             gyro_std, pair_mean, count, n_left)
 

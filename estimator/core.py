@@ -197,6 +197,10 @@ class Estimator(ABC):
         # contiguous float64 (3,): handed to the jitted output loop as it is
         self.earth_rate_ref = np.ascontiguousarray(
             earth_rate_enu(latitude_deg) if earth_rate else np.zeros(3), dtype=np.float64)
+        # time constants (s) of the sensors' output filters that the blocks undo (0: none,
+        # the baselines' integration as the paper has it); a method may set them
+        self._lead_gyro = 0.0
+        self._lead_acc = 0.0
         self._configure(**params)
         self.reset()
 
@@ -229,6 +233,8 @@ class Estimator(ABC):
         k = self.block
         self._pending = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty(k))
         self._n_pending = 0
+        # gyro, specific force, pair terms of the sample before the pending ones (lag terms)
+        self._before = np.full((3, 3), np.nan)
         self._acc_cols: int | None = None
         self._last_output = Estimate.empty()  # latest: its last row, made when asked for
         self._diverged = False
@@ -335,7 +341,8 @@ class Estimator(ABC):
         pg, pf, ps, pd = self._pending
         (g3, f3, d2, v2, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean, gyro_std,
          pair_mean, count, self._n_pending) = stream_blocks(
-            tt, g, a, t_prev, self.lever_arm_m, self.block, pg, pf, ps, pd, self._n_pending)
+            tt, g, a, t_prev, self.lever_arm_m, self.block, pg, pf, ps, pd, self._n_pending,
+            self._before, self._lead_gyro, self._lead_acc)
         return Blocks(
             gyro=g3, f=f3, dt=d2, valid=v2, F=F, S=S, tau=tau, C=C, A=A, B=B,
             f_mean=f_mean, f_std=f_std, gyro_mean=gyro_mean, gyro_sq_mean=gyro_sq_mean,

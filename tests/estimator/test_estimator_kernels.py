@@ -247,7 +247,8 @@ def test_stream_blocks_equal_the_numpy_formulation_bit_for_bit(cols: int) -> Non
     for size in (7, 18, 60, 25, 1, 49, 50, 13, 100, 77):
         stop = start + size
         got = stream_blocks(tt[start:stop], g[start:stop], a[start:stop],
-                            tt[start - 1] if start else t_prev, lever, k, *pend, n_pend)
+                            tt[start - 1] if start else t_prev, lever, k, *pend, n_pend,
+                            np.full((3, 3), np.nan), 0.0, 0.0)
         first = start - n_pend  # the pending samples lead the blocks
         want = _numpy_blocks(tt[first:stop], g[first:stop], a[first:stop],
                              tt[first - 1] if first else t_prev, k, lever)
@@ -272,7 +273,7 @@ def test_estimate_rows_are_sample_outputs_in_degrees(cols: int) -> None:
     pend = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty(k))
     (g3, f3, _, _, S, tau, C, A, B, F, *_) = stream_blocks(
         tt, rng.normal(0.0, 2.0, (n, 3)), rng.normal(0.0, 9.8, (n, cols)), 0.0,
-        np.array([0.1, 0.1, 0.1]), k, *pend, 0)
+        np.array([0.1, 0.1, 0.1]), k, *pend, 0, np.full((3, 3), np.nan), 0.0, 0.0)
     nb = len(tau)
     beta = rng.normal(0.0, 1e-3, (nb, 3))
     gain = np.eye(3) + 2e-3 * rng.normal(size=(nb, 3, 3))
@@ -320,3 +321,69 @@ def test_block_attitudes_equal_the_quaternion_module(
                 want = quat.multiply1(quat.exp_map1(-e * tau[b, j]), want)
             want = want / np.sqrt(want @ want)
             np.testing.assert_allclose(row, want, rtol=0.0, atol=4e-16)  # 1-2 ulp
+
+
+@pytest.mark.parametrize("cols", [6, 3])
+def test_stream_blocks_undo_the_sensor_lag_as_the_differentiated_rate_would(cols: int) -> None:
+    """With leads, each sample's integral is ``ω dt + τ Δω`` (the lag-free rate ``ω + τ ω̇``
+    integrated): the integrals equal those of the explicitly compensated rate, streamed in
+    chunks of every kind with the predecessor carried across calls; the block means are
+    shifted by ``τ (y_last − y_before) / T`` and the gyro's spread is left alone (leads of 0:
+    the test above)."""
+    from estimator._kernels import stream_blocks
+
+    k, lead_g, lead_a = 25, 1.6e-3, 1.1e-4
+    lever = np.array([0.1, 0.12, 0.09])
+    rng = np.random.default_rng(11)
+    n = 400
+    tt = 3.0 + np.cumsum(rng.uniform(1.5e-4, 2.5e-4, n))
+    g = np.cumsum(rng.normal(0.0, 0.05, (n, 3)), axis=0)
+    a = rng.normal(0.0, 9.8, (n, cols))
+    t_prev = tt[0] - 2e-4
+    dt = np.diff(tt, prepend=t_prev)
+    # the rate whose rectangle integral is y dt + τ Δy (the first sample has no predecessor)
+    g_comp = g + lead_g * np.diff(g, axis=0, prepend=g[:1]) / dt[:, None]
+
+    def stream(gyro: np.ndarray, lg: float, la: float) -> list[tuple[int, tuple[object, ...]]]:
+        pend = (np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty(k))
+        prior = np.full((3, 3), np.nan)
+        n_pend, start, out = 0, 0, []
+        for size in (7, 18, 60, 25, 1, 49, 50, 13, 100, 77):
+            stop = start + size
+            got = stream_blocks(tt[start:stop], gyro[start:stop], a[start:stop],
+                                tt[start - 1] if start else t_prev, lever, k, *pend, n_pend,
+                                prior, lg, la)
+            out.append((start - n_pend, got))
+            n_pend = got[-1]
+            start = stop
+        return out
+
+    lagged, plain, compensated = stream(g, lead_g, lead_a), stream(g, 0.0, 0.0), \
+        stream(g_comp, 0.0, 0.0)
+    f = 0.5 * (a[:, 0::2] + a[:, 1::2]) if cols == 6 else a
+    s = (a[:, 1::2] - a[:, 0::2]) / (2.0 * lever) if cols == 6 else None
+    for (first, got), (_, ref), (_, comp) in zip(lagged, plain, compensated, strict=True):
+        fields = dict(zip(_BLOCK_FIELDS, got[:-1], strict=True))
+        ref_f = dict(zip(_BLOCK_FIELDS, ref[:-1], strict=True))
+        comp_f = dict(zip(_BLOCK_FIELDS, comp[:-1], strict=True))
+        for name in ("S", "C", "A", "B"):
+            np.testing.assert_allclose(fields[name], comp_f[name], rtol=0, atol=1e-12,
+                                       err_msg=name)
+        np.testing.assert_array_equal(fields["gyro"], ref_f["gyro"])  # outputs use y itself
+        np.testing.assert_allclose(fields["gyro_std"], ref_f["gyro_std"], rtol=1e-9)
+        count = fields["count"]
+        for b in range(len(count)):
+            i0 = first + b * k
+            i1 = i0 + int(count[b]) - 1
+            before = max(i0 - 1, 0)
+            span = tt[i1] - (tt[i0 - 1] if i0 else t_prev)
+            np.testing.assert_allclose(
+                fields["gyro_mean"][b], g[i0:i1 + 1].mean(axis=0)
+                + lead_g * (g[i1] - g[before]) / span, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(
+                fields["f_mean"][b], f[i0:i1 + 1].mean(axis=0)
+                + lead_a * (f[i1] - f[before]) / span, rtol=0, atol=1e-12)
+            if s is not None:
+                np.testing.assert_allclose(
+                    fields["pair_mean"][b], s[i0:i1 + 1].mean(axis=0)
+                    + lead_a * (s[i1] - s[before]) / span, rtol=0, atol=1e-9)
