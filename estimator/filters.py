@@ -7,9 +7,10 @@
   Kalman filter on their difference ``Z = ω' − ω`` (rate increments p, q, r and angle increments
   φ, θ, ψ) corrects the gyro rates before integration.
 - ``stabplat``: an error-state Kalman filter (filterpy) with attitude error (ENU), gyro drift
-  (random constant + first-order Gauss-Markov), accelerometer bias, gyro scale/misalignment
-  and pair-term bias states, whose attitude dynamics are eq. 6 (Earth-rate coupling at the
-  configured latitude). Measurements per filter block: the pair-averaged gravity direction
+  (random constant + first-order Gauss-Markov), accelerometer bias and scale/misalignment, gyro
+  scale/misalignment, and pair-term bias, scale and specific-force leakage states, whose
+  attitude dynamics are eq. 6 (Earth-rate coupling at the configured latitude); the sensors'
+  output filters are undone before integration. Measurements per filter block: the pair-averaged gravity direction
   with noise adapted to how far ``|f|`` is from 1 g and to the unexplained innovation power,
   the squared-rate consistency of the pair differences (their biases calibrated at low rate,
   the gyro scale at high rate), and a zero-rate update at true rest. See docs/estimator.md.
@@ -39,6 +40,8 @@ __all__ = [
     "StabplatEstimator",
     "drift_dynamics",
     "gravity_measurement",
+    "gravity_jacobian",
+    "sensor_leads",
     "rest_detected",
     "RestWindow",
     "skew",
@@ -66,12 +69,17 @@ class SensorModel:
     ``pair_bias_sigma`` rad²/s², the bias of each pair term ``Δa/(2L)`` (5 mg sensor biases and
     0.5 % scale mismatch against 1 g, over 2 L = 0.2 m), ``pair_bias_walk`` rad²/s²/√s,
     ``pair_scale_sigma``, the scale error of each pair term (the mean of its two sensors'
-    0.5 % scale errors: a constant of the unit, not noise).
+    0.5 % scale errors: a constant of the unit, not noise); ``pair_mismatch_sigma`` and
+    ``pair_cross_sigma`` (rad), the difference of a pair's two scale errors and of their axis
+    tilts, through which a change of the specific force leaks into the pair difference.
     Accelerometers: ``acc_noise`` m/s²/√Hz per sensor (300 µg/√Hz), ``acc_sample_noise`` m/s²
     per sample per sensor (ADC: 0.27 m/s² per code); ``acc_bias_sigma`` m/s² per axis of the
-    centre triad (5 mg per sensor halved by the pair average, plus 1 mrad axis tilts);
+    centre triad (5 mg per sensor, the pair average of two: /√2); ``acc_scale_sigma`` and
+    ``acc_misalignment_sigma`` (rad), the centre triad's scale error and axis tilts (0.5 %
+    and 1 mrad per sensor, /√2 for the pair average);
     ``acc_disturbance`` m/s², the standing level of specific force that is not gravity and not
-    visible in ``|f| − g`` (horizontal accelerations, vibration).
+    visible in ``|f| − g`` (horizontal accelerations, vibration); ``acc_bandwidth_hz`` of its
+    output filter (first order, about 1.5 kHz).
     """
 
     gyro_noise: float = math.radians(0.01)
@@ -87,10 +95,15 @@ class SensorModel:
     pair_bias_sigma: float = 0.5
     pair_bias_walk: float = 0.01
     pair_scale_sigma: float = 0.005 / math.sqrt(2.0)
+    pair_mismatch_sigma: float = 0.005 * math.sqrt(2.0)
+    pair_cross_sigma: float = 1.0e-3 * math.sqrt(2.0)
     acc_noise: float = 300e-6 * 9.80665
     acc_sample_noise: float = 0.285
-    acc_bias_sigma: float = 0.036
+    acc_bias_sigma: float = 0.0347
+    acc_scale_sigma: float = 0.005 / math.sqrt(2.0)
+    acc_misalignment_sigma: float = 1.0e-3 / math.sqrt(2.0)
     acc_disturbance: float = 0.05
+    acc_bandwidth_hz: float = 1500.0
 
     def gyro_sigma(self, rate_hz: float) -> float:
         """Per-sample white gyro noise, rad/s, at ``rate_hz`` (analog part band-limited)."""
@@ -106,12 +119,25 @@ class SensorModel:
         return math.sqrt(self.gyro_noise**2 + self.gyro_sample_noise**2 / rate_hz)
 
 
+def sensor_leads(model: SensorModel) -> tuple[float, float]:
+    """``(τ_gyro, τ_acc)`` s: the time constants ``1/(2π f_c)`` of the gyros' and the
+    accelerometers' first-order output filters (``gyro_bandwidth_hz``, ``acc_bandwidth_hz``;
+    an infinite bandwidth is no filter, 0)."""
+    out = []
+    for name in ("gyro_bandwidth_hz", "acc_bandwidth_hz"):
+        f_c = getattr(model, name)
+        if not f_c > 0.0:
+            raise InputError(f"{name} must be positive, got {f_c!r}")
+        out.append(0.0 if math.isinf(f_c) else 1.0 / (2.0 * math.pi * f_c))
+    return out[0], out[1]
+
+
 def skew(v: FloatArray) -> FloatArray:
     """``[v×] (3, 3)`` so that ``[v×] w = v × w``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-NX = 36  # error-state size: φ, b, m, a, vec(δM), vec(G), pair-term biases and scales
+NX = 54  # error state: φ, b, m, a, vec(δM), vec(G), pair-term biases and scales, vec(E), vec(D)
 _EYE3 = np.eye(3)
 _OFF_DIAGONAL_M2 = -2.0 * (np.ones((3, 3)) - np.eye(3))  # ∂s_i/∂ω_j = 2 ω_j for j ≠ i
 # the drift's states b, m and vec(G), and P's block of them
@@ -169,7 +195,7 @@ def drift_dynamics(
     # pair-term biases wander as the attitude moves the accelerometers' g-coupling
     q_p = model.pair_bias_walk**2 * dt
     q = np.diag([q_phi] * 3 + [q_b] * 3 + [q_m] * 3 + [q_a] * 3 + [0.0] * 18 + [q_p] * 3
-                + [0.0] * 3)
+                + [0.0] * 21)
     return phi, q
 
 
@@ -199,7 +225,9 @@ def schmidt_update(
     held (their rows of the gain are zero) while their uncertainty and its correlations stay
     in P and so still widen the innovation covariance and the other states' σ. The Joseph form
     ``P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` is exact for any gain, so P stays the covariance
-    of the actual error; with no consider state this is the ordinary optimal update.
+    of the actual error; with no consider state this is the ordinary optimal update. It is
+    evaluated expanded, ``P − K (P Hᵀ)ᵀ − P Hᵀ Kᵀ + K S Kᵀ`` (the same matrix, without the
+    n × n × n products).
     """
     ph = p @ h.T
     s = h @ ph + r
@@ -207,8 +235,10 @@ def schmidt_update(
     if consider is not None:
         k[consider] = 0.0
     x_new = x + k @ (z - h @ x)
-    ikh = np.eye(len(x)) - k @ h
-    p_new = ikh @ p @ ikh.T + k @ r @ k.T
+    # the Joseph form expanded: (I − KH) P (I − KH)ᵀ + K R Kᵀ = P − K (PHᵀ)ᵀ − PHᵀ Kᵀ + K S Kᵀ,
+    # equal for any K, in products of n × k instead of n × n
+    ks = k @ s
+    p_new = p - k @ ph.T - ph @ k.T + ks @ k.T
     return x_new, 0.5 * (p_new + p_new.T)
 
 
@@ -241,19 +271,29 @@ def gravity_measurement(
 ) -> tuple[FloatArray, FloatArray, float]:
     """Gravity-direction measurement: ``z (2,)``, ``H (2, NX)``, and ``|f|`` m/s².
 
-    ``R f/|f| ≈ e_z + e_z × φ + R a/g`` for a small ENU error φ and accelerometer bias ``a``,
-    so the horizontal components are ``z = (−φ_y, φ_x) + (R a)_{x,y} / g`` (eq. 1 in error
-    form). ``f_mean (3,)`` m/s², centre specific force, platform frame.
+    ``f_mean (3,)`` m/s², the centre specific force (platform frame) corrected with the current
+    estimates; the rest is :func:`gravity_jacobian`.
     """
     r = quat.to_matrix1(q_mid)
     f_ref = r @ f_mean
     norm = math.sqrt(float(f_ref @ f_ref))
-    z = f_ref[:2] / norm
+    return f_ref[:2] / norm, gravity_jacobian(r, f_mean, gravity), norm
+
+
+def gravity_jacobian(r_mid: FloatArray, f_plat: FloatArray, gravity: float) -> FloatArray:
+    """``H (2, NX)`` of the gravity direction (eq. 1 in error form).
+
+    The accelerometers read ``(I + E) f + a``; with the estimates removed, what is left of a
+    small ENU attitude error φ, bias error ``a`` and scale/misalignment error ``E`` is
+    ``R f/|f| ≈ e_z + e_z × φ + R (a + E f)/g``, so the horizontal components are
+    ``z = (−φ_y, φ_x) + (R (a + E f))_{x,y} / g``, with ``E f = kron(I, fᵀ) vec(E)``.
+    """
     h = np.zeros((2, NX))
     h[0, 1] = -1.0
     h[1, 0] = 1.0
-    h[:, 9:12] = r[0:2, :] / gravity
-    return z, h, norm
+    h[:, 9:12] = r_mid[0:2, :] / gravity
+    h[:, 36:45] = (r_mid[0:2, :, None] * f_plat[None, None, :]).reshape(2, 9) / gravity
+    return h
 
 
 def rest_detected(
@@ -385,6 +425,9 @@ class _AlignedEstimator(Estimator):
         names = {f.name for f in fields(SensorModel)}
         model_kw = {k: float(params.pop(k)) for k in list(params) if k in names}
         self.model = replace(SensorModel(), **model_kw)
+        # the paper's integration as it has it: the sensors' lag is not undone unless asked
+        if bool(params.pop("lag_compensation", False)):
+            self._lead_gyro, self._lead_acc = sensor_leads(self.model)
         self._take_params(params)
 
     def _take_params(self, params: dict[str, Any]) -> None:
@@ -543,6 +586,10 @@ class StabplatEstimator(Estimator):
         # (docs/estimator.md)
         self.g_states = bool(params.pop("g_sensitivity_states", False))
         self.initial_tilt_sigma = math.radians(float(params.pop("initial_tilt_sigma_deg", 5.0)))
+        self.leak_states = bool(params.pop("pair_leak_states", True))
+        # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
+        if bool(params.pop("lag_compensation", True)):
+            self._lead_gyro, self._lead_acc = sensor_leads(self.model)
         if params:
             raise InputError(f"stabplat: unknown parameter(s) {sorted(params)}")
 
@@ -555,6 +602,10 @@ class StabplatEstimator(Estimator):
         g_prior = m.gyro_g_sensitivity**2
         mis = np.full((3, 3), m.gyro_misalignment_sigma**2)
         np.fill_diagonal(mis, m.gyro_scale_sigma**2)
+        acc_mis = np.full((3, 3), m.acc_misalignment_sigma**2)
+        np.fill_diagonal(acc_mis, m.acc_scale_sigma**2)
+        leak = np.full((3, 3), m.pair_cross_sigma**2 if self.leak_states else 0.0)
+        np.fill_diagonal(leak, m.pair_mismatch_sigma**2 if self.leak_states else 0.0)
         self.kf.P = np.diag(
             [self.initial_tilt_sigma**2] * 2
             + [self.initial_azimuth_sigma**2]
@@ -565,6 +616,8 @@ class StabplatEstimator(Estimator):
             + [g_prior] * 9
             + [m.pair_bias_sigma**2] * 3
             + [m.pair_scale_sigma**2] * 3
+            + list(acc_mis.reshape(-1))
+            + list(leak.reshape(-1))
         )
         self._pair_bias = np.zeros(3)
         self._gsens = np.zeros((3, 3))
@@ -575,6 +628,11 @@ class StabplatEstimator(Estimator):
         self._bias = np.zeros(3)
         self._gm = np.zeros(3)
         self._acc_bias = np.zeros(3)
+        # (I + E)⁻¹ of the estimated accelerometer scale/misalignment E: f = C (acc − a)
+        self._acc_mat = np.zeros((3, 3))
+        self._acc_corr = np.eye(3)
+        self._pair_leak = np.zeros((3, 3))
+        self._f_leak_ref = np.array([0.0, 0.0, self.gravity])
         self.rest = False
         self.rest_blocks = 0
         self._innovation_var = 0.0
@@ -602,6 +660,7 @@ class StabplatEstimator(Estimator):
             self._consider_always[21:30] = True
         self._consider_acc = self._consider_always.copy()
         self._consider_acc[9:12] = True
+        self._consider_acc[36:45] = True
 
     def _start(self, blocks: Blocks, b: int) -> None:
         super()._start(blocks, b)
@@ -610,15 +669,17 @@ class StabplatEstimator(Estimator):
         spread = math.atan2(float(blocks.f_std[b]) + abs(
             float(np.linalg.norm(blocks.f_mean[b])) - self.gravity), self.gravity)
         tilt0 = min(max(self.initial_tilt_sigma, spread), math.radians(60.0))
+        f0 = blocks.f_mean[b]
+        self._f_leak_ref = self.gravity * f0 / max(float(np.linalg.norm(f0)), 1e-9)
         if not self.g_states:
-            f0 = blocks.f_mean[b]
-            self._f_ref = self.gravity * f0 / max(float(np.linalg.norm(f0)), 1e-9)
+            self._f_ref = self._f_leak_ref.copy()
         self.kf.P[0, 0] = self.kf.P[1, 1] = tilt0**2
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
 
     def _gravity_update(
         self,
         r_mid: FloatArray,
+        f_plat: FloatArray,
         six: bool,
         z_rows: list[FloatArray],
         h_rows: list[FloatArray],
@@ -631,11 +692,7 @@ class StabplatEstimator(Estimator):
         f_ref = self._g_sum / max(self._g_n, 1)
         fnorm = math.sqrt(float(f_ref @ f_ref))
         z = f_ref[:2] / fnorm
-        # gravity_measurement's H at R(q_mid)
-        hz = np.zeros((2, NX))
-        hz[0, 1] = -1.0
-        hz[1, 0] = 1.0
-        hz[:, 9:12] = r_mid[0:2, :] / self.gravity
+        hz = gravity_jacobian(r_mid, f_plat, self.gravity)
         a_sample = m.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
         noise2 = a_sample**2 / max(self._g_n, 1)
         # |f| above 1 g by e means a horizontal acceleration of about √(2 g e) (e beyond noise);
@@ -675,7 +732,7 @@ class StabplatEstimator(Estimator):
         """Self-alignment over the first ``align_s``: level on the mean specific force (ENU),
         with its spread as the tilt uncertainty; at the end, one gravity update with that noise
         gives the tilt its correlation with the accelerometer-bias states."""
-        f_ref = quat.rotate(q_mid, blocks.f_mean[b] - self._acc_bias)
+        f_ref = quat.rotate(q_mid, self._corrected(blocks.f_mean[b]))
         n = int(blocks.count[b])
         self._f_sum += f_ref * n
         self._f_sq += np.sum(f_ref[:2] ** 2) * n
@@ -695,10 +752,12 @@ class StabplatEstimator(Estimator):
         p = self.kf.P
         p[0:2, :] = 0.0
         p[:, 0:2] = 0.0
-        p[0, 0] = p[1, 1] = max(var, 1e-12) + (self.model.acc_bias_sigma / self.gravity) ** 2
+        m = self.model
+        p[0, 0] = p[1, 1] = (max(var, 1e-12) + (m.acc_bias_sigma / self.gravity) ** 2
+                             + m.acc_misalignment_sigma**2)
         if self._t_elapsed + float(blocks.duration[b]) > self.align_s:  # the last block
             p[0, 0] = p[1, 1] = math.radians(10.0) ** 2
-            _, hz, _ = gravity_measurement(blocks.f_mean[b] - self._acc_bias, self._q,
+            _, hz, _ = gravity_measurement(self._corrected(blocks.f_mean[b]), self._q,
                                            self.gravity)
             self.kf.update(np.zeros((2, 1)), R=np.eye(2) * max(var, 1e-12), H=hz)
             self.kf.x[:] = 0.0  # the nominal is already level: keep only the covariance
@@ -712,6 +771,10 @@ class StabplatEstimator(Estimator):
         cov = j @ self.kf.P[_DRIFT_STATES] @ j.T
         return np.sqrt(np.maximum(np.diag(cov), 0.0))
 
+    def _corrected(self, f_mean: FloatArray) -> FloatArray:
+        """The centre specific force ``(I + Ê)⁻¹ (f − â)`` of a block mean (platform)."""
+        return self._acc_corr @ (f_mean - self._acc_bias)
+
     @property
     def acc_bias(self) -> FloatArray:
         """Estimated centre accelerometer bias ``(3,)`` m/s², platform frame."""
@@ -719,8 +782,9 @@ class StabplatEstimator(Estimator):
 
     def _drift_parts(self) -> tuple[FloatArray, FloatArray]:
         """Constant and Gauss-Markov drift, and the g-sensitivity, removed sample by sample as
-        ``Ĝ (f − â)``: vibration is removed where it happens, not one block late."""
-        return self._bias + self._gm - self._gsens @ self._acc_bias, self._gsens
+        ``Ĝ (I + Ê)⁻¹ (f − â)``: vibration is removed where it happens, not one block late."""
+        g_acc = self._gsens @ self._acc_corr  # Ĝ acting on the corrected specific force
+        return self._bias + self._gm - g_acc @ self._acc_bias, g_acc
 
     def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
         m = self.model
@@ -728,7 +792,7 @@ class StabplatEstimator(Estimator):
         n = max(int(blocks.count[b]), 1)
         six = bool(np.isfinite(blocks.pair_mean[b, 0]))
         r_mid = quat.to_matrix1(q_mid)
-        f_plat = blocks.f_mean[b] - self._acc_bias
+        f_plat = self._corrected(blocks.f_mean[b])
         # the drift this block's integration removed (its own mean specific force)
         removed = self._bias + self._gm + self._gsens @ f_plat
         w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
@@ -759,7 +823,7 @@ class StabplatEstimator(Estimator):
         self._g_dt += dt
         self._g_excess += abs(math.sqrt(float(f_plat @ f_plat)) - self.gravity) * dt
         if self._g_dt >= self.gravity_window_s - 1e-9:
-            self._gravity_update(r_mid, six, z_rows, h_rows, r_diag, p)
+            self._gravity_update(r_mid, f_plat, six, z_rows, h_rows, r_diag, p)
 
         j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
         kron_f = j[:, 6:15]  # ∂(G f)/∂vec(G) = kron(I, f_gᵀ)
@@ -803,7 +867,11 @@ class StabplatEstimator(Estimator):
             g_var = self._gyro_var
             # E[ω_j²] = (mean)² + within-block variance of the signal (noise variance removed)
             wsq = w**2 + np.maximum((a_mat**2) @ var_raw - g_var, 0.0)
-            pred = wsq.sum() - wsq + self._pair_bias  # s_i = |ω|² − ω_i² + p_i
+            # leakage of the specific force's change into each pair difference
+            f_leak = (f_plat - self._f_leak_ref)[None, :] / self._two_lever[:, None]
+            leak = (self._pair_leak * f_leak).sum(axis=1)
+            squares = wsq.sum() - wsq
+            pred = squares + self._pair_bias + leak  # s_i = |ω|² − ω_i² + p_i + D_i·Δf/2L_i
             jac = _OFF_DIAGONAL_M2 * w[None, :]  # ∂s_i/∂drift_j (true rate = w − δdrift)
             hz = np.zeros((3, NX))
             hz[:, 3:6] = jac
@@ -813,10 +881,13 @@ class StabplatEstimator(Estimator):
             hz[:, 12:21] = (jac[:, :, None] * w[None, None, :]).reshape(3, 9)
             hz[:, 30:33] = _EYE3
             # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
-            hz[:, 33:36] = np.diag(pred - self._pair_bias)
+            hz[:, 33:36] = np.diag(squares)
+            for i in range(3):
+                hz[i, 45 + 3 * i : 48 + 3 * i] = f_leak[i]
             # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
-            # k) and turn a varying specific force into a pair difference (0.71 % of it):
-            # in vibration of several g that swamps the squares
+            # k) and turn a varying specific force into a pair difference (0.71 % of it): the
+            # block mean's share is the states D above; the spread inside a block (vibration
+            # of several g swamps the squares) is noise
             vib = math.sqrt(2.0) * 5e-3 * float(blocks.f_std[b]) / self._two_lever
             r_s = self._pair_term_var / n + vib**2
             innov = blocks.pair_mean[b] - pred
@@ -846,9 +917,12 @@ class StabplatEstimator(Estimator):
         self._bias = self._bias + x[3:6]
         self._gm = self._gm + x[6:9]
         self._acc_bias = self._acc_bias + x[9:12]
+        self._acc_mat = self._acc_mat + x[36:45].reshape(3, 3)
+        self._acc_corr = np.asarray(np.linalg.inv(_EYE3 + self._acc_mat), dtype=np.float64)
         self._dm = self._dm + x[12:21].reshape(3, 3)
         self._gsens = self._gsens + x[21:30].reshape(3, 3)
         self._pair_bias = self._pair_bias + x[30:33]
+        self._pair_leak = self._pair_leak + x[45:54].reshape(3, 3)
         self._gain = np.asarray(np.linalg.inv(_EYE3 + self._dm), dtype=np.float64)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat

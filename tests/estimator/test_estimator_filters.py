@@ -130,19 +130,22 @@ def test_methods_and_parameter_errors() -> None:
 def test_pair_differences_improve_the_turntable_azimuth(sim_run: Any) -> None:
     # no gravity measurement sees the vertical gyro's scale error on a rate table; the squared
     # rates of the pair differences do (corrected eq. 3): a wrong sign there would ruin it
-    run = sim_run("turntable", 60.0, 2)
-    keep = run.t >= 1.0
-    err = {}
-    for flag in (True, False):
-        _, out = _run(run, "stabplat", squared_rate=flag)
-        d = np.degrees(quat.to_euler(out.q)[:, 2] - quat.to_euler(run.truth_q)[:, 2])
-        d = (d + 180.0) % 360.0 - 180.0
-        err[flag] = float(np.sqrt(np.mean(d[keep] ** 2)))
-    _, gyro = _run(run, "gyro")
-    d = np.degrees(quat.to_euler(gyro.q)[:, 2] - quat.to_euler(run.truth_q)[:, 2])
-    gyro_err = float(np.sqrt(np.mean(((d + 180.0) % 360.0 - 180.0)[keep] ** 2)))
+    # (how much they help depends on the unit's draw of accelerometer scale errors, which limit
+    # them: two seeds, 150 s, the mean RMS)
+    err = {True: 0.0, False: 0.0, "gyro": 0.0}
+    for seed in (1, 2):
+        run = sim_run("turntable", 150.0, seed)
+        keep = run.t >= 1.0
+        for flag in (True, False, "gyro"):
+            if flag == "gyro":
+                _, out = _run(run, "gyro")
+            else:
+                _, out = _run(run, "stabplat", squared_rate=flag)
+            d = np.degrees(quat.to_euler(out.q)[:, 2] - quat.to_euler(run.truth_q)[:, 2])
+            d = (d + 180.0) % 360.0 - 180.0
+            err[flag] += float(np.sqrt(np.mean(d[keep] ** 2))) / 2.0
     assert err[True] < 0.7 * err[False]
-    assert err[True] < 0.5 * gyro_err
+    assert err[True] < 0.5 * err["gyro"]
 
 
 def test_schmidt_update_is_the_kalman_update_and_holds_consider_states() -> None:
@@ -222,3 +225,37 @@ def test_drift_dynamics_and_prediction_equal_the_dense_products(dt: float) -> No
                                rtol=1e-13, atol=1e-13)
     phi0, _ = drift_dynamics(r, earth, dt, model, 5000.0)  # no rate, no force: blocks zero
     assert not phi0[0:3, 12:30].any()
+
+
+def _relative_attitude_error_deg(t: np.ndarray, q: np.ndarray, truth: np.ndarray,
+                                 t0: float) -> np.ndarray:
+    """Angle (°) between the estimated and the true rotation since ``t0``: blind to the
+    alignment, so only what the integration adds is left."""
+    i0 = int(np.searchsorted(t, t0))
+    est = quat.multiply(q[i0:], quat.conjugate(q[i0]))
+    ref = quat.multiply(truth[i0:], quat.conjugate(truth[i0]))
+    d = quat.multiply(quat.conjugate(ref), est)
+    return np.degrees(2.0 * np.arccos(np.clip(np.abs(d[:, 0]), 0.0, 1.0)))
+
+
+def test_lag_compensation_undoes_the_gyros_output_filter() -> None:
+    """Ideal sensors except the gyros' 100 Hz first-order output filter, slews of 240 °/s: the
+    integrated attitude lags by ω τ (0.4° at 240 °/s) unless the lag is undone; undone, the
+    error is what the same run without any filter gives. Undoing it with the wrong sign
+    would double the lag instead."""
+    from dataclasses import replace
+
+    from simulator.models import AccelerometerModel, GyroModel
+    from simulator.offline import simulate
+
+    errors = {}
+    for bandwidth in (100.0, 1e6):
+        run = simulate("slew", 40.0, 3, gyro=replace(GyroModel.ideal(), bandwidth_hz=bandwidth),
+                       acc=AccelerometerModel.ideal())
+        for lag in (False, True):
+            _, out = _run(run, "gyro", lag_compensation=lag)
+            err = _relative_attitude_error_deg(run.t, out.q, run.truth_q, 1.0)
+            errors[bandwidth, lag] = float(np.percentile(err, 99))
+    assert errors[100.0, False] > 0.3  # the lag is there
+    assert errors[100.0, True] < 0.6 * errors[100.0, False]
+    assert errors[100.0, True] < 1.3 * errors[1e6, False]  # as if there were no filter
