@@ -347,8 +347,33 @@ def _markdown(results: list[Any], args: argparse.Namespace) -> str:
         out.append("")
         out.append(_targets(rows))
         out.append("")
+    out += _pooled_coverage(results)
     out += _NOTES
     return "\n".join(out)
+
+
+def _pooled_coverage(results: list[Any]) -> list[str]:
+    """The 2σ coverage of our methods over every stored run of every scenario (each run the
+    same weight: all runs of a scenario have as many samples), with the issue's 90-99 % band."""
+    from .evaluation import METHODS
+
+    lines: list[str] = []
+    for method in METHODS:
+        cov = [s.within_2sigma for r in results for s in r.scores
+               if s.method == method and s.within_2sigma is not None]
+        if not cov:
+            continue
+        if not lines:
+            lines += ["## 2σ coverage across the scenarios", "",
+                      "The fraction of samples within 2σ over all the runs above together "
+                      f"({len(cov)} runs of {len({r.scenario for r in results})} scenarios), "
+                      "per angle:", "",
+                      "| method | roll | pitch | azimuth | all in 90-99 % |",
+                      "| --- | --- | --- | --- | --- |"]
+        c = [math.fsum(run[a] for run in cov) / len(cov) for a in range(3)]
+        band = "yes" if all(0.90 <= v <= 0.99 for v in c) else "**no**"
+        lines.append(f"| {method} | {c[0]:.3f} | {c[1]:.3f} | {c[2]:.3f} | {band} |")
+    return [*lines, ""] if lines else []
 
 
 _NOTES = [
