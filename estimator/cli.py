@@ -373,7 +373,32 @@ def _pooled_coverage(results: list[Any]) -> list[str]:
         c = [math.fsum(run[a] for run in cov) / len(cov) for a in range(3)]
         band = "yes" if all(0.90 <= v <= 0.99 for v in c) else "**no**"
         lines.append(f"| {method} | {c[0]:.3f} | {c[1]:.3f} | {c[2]:.3f} | {band} |")
-    return [*lines, ""] if lines else []
+    if not lines:
+        return []
+    lines += _normalised_errors(results)
+    return [*lines, ""]
+
+
+def _normalised_errors(results: list[Any]) -> list[str]:
+    """Per scenario, the mean over runs of each run's mean (error/σ)² per angle (``stabplat``)."""
+    from .evaluation import SCENARIO_NAMES
+
+    rows = []
+    for scenario in SCENARIO_NAMES:
+        e = [s.normalised_error for r in results if r.scenario == scenario for s in r.scores
+             if s.method == "stabplat" and s.normalised_error is not None]
+        if e:
+            m = [math.fsum(run[a] for run in e) / len(e) for a in range(3)]
+            rows.append(f"| {scenario} | {len(e)} | {m[0]:.2f} | {m[1]:.2f} | {m[2]:.2f} |")
+    if not rows:
+        return []
+    return ["", "A per-sample fraction is a blunt test when most of an error is a constant of the",
+            "unit (a drift, a bias): one unit's error is then under 2σ at every sample or at",
+            "none. The normalised error `(error/σ)²`, averaged over each run and then over the",
+            "runs, is 1 for an honest σ whatever the error's shape, below 1 where σ is wider",
+            "than the errors and above 1 where it is narrower (`stabplat`):", "",
+            "| scenario | runs | roll | pitch | azimuth |", "| --- | --- | --- | --- | --- |",
+            *rows]
 
 
 _NOTES = [

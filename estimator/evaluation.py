@@ -46,7 +46,9 @@ _CHUNK = 100_000
 @dataclass(frozen=True, slots=True)
 class Score:
     """Errors of one method on one run, degrees; ``us_per_sample`` µs of wall time per input
-    sample; ``within_2sigma`` fraction of samples with |error| < 2σ per angle (ours only)."""
+    sample; ``within_2sigma`` fraction of samples with |error| < 2σ per angle and
+    ``normalised_error`` the mean of (error/σ)² per angle (ours only: 1 for an honest σ,
+    below for a σ wider than the errors, above for a narrower one)."""
 
     method: str
     roll_rms: float
@@ -60,6 +62,7 @@ class Score:
     us_per_sample: float
     within_2sigma: tuple[float, float, float] | None = None
     drift_error: tuple[float, float, float] | None = None
+    normalised_error: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -101,16 +104,19 @@ def score(
     rms = np.sqrt(np.mean(d**2, axis=0))
     mx = np.max(np.abs(d), axis=0)
     within: tuple[float, float, float] | None = None
+    nees: tuple[float, float, float] | None = None
     if sigma_deg is not None:
         c = np.mean(np.abs(d) < 2.0 * sigma_deg, axis=0)
         within = (float(c[0]), float(c[1]), float(c[2]))
+        e = np.mean((d / np.maximum(sigma_deg, 1e-12)) ** 2, axis=0)
+        nees = (float(e[0]), float(e[1]), float(e[2]))
     drift: tuple[float, float, float] | None = None
     if drift_error is not None:
         drift = (float(drift_error[0]), float(drift_error[1]), float(drift_error[2]))
     return Score(
         method, float(rms[0]), float(mx[0]), float(rms[1]), float(mx[1]), float(rms[2]),
         float(mx[2]), float(np.sqrt(np.mean(tilt**2))), float(np.max(tilt)),
-        1e6 * seconds / max(samples, 1), within, drift,
+        1e6 * seconds / max(samples, 1), within, drift, nees,
     )
 
 

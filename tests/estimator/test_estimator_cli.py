@@ -113,9 +113,34 @@ def test_eval_methods_merge_per_method_in_results(
     md = tmp_path / "acc.md"
     assert main(["eval", "--report-only", "--markdown", "--results", str(res),
                  "--output", str(md)]) == 0
-    rows = [ln.split("|")[1].strip() for ln in md.read_text().splitlines()
+    text = md.read_text()
+    tables, pooled = text.split("## 2σ coverage across the scenarios")
+    rows = [ln.split("|")[1].strip() for ln in tables.splitlines()
             if ln.startswith("| ") and not ln.startswith(("| method", "| ---"))]
     assert rows == ["paper", "gyro", "vqf"]  # ours first, in METHODS order
+    # the pooled section lists our methods that have a σ, not the peers
+    pooled_rows = [ln.split("|")[1].strip() for ln in pooled.split("## Reading")[0].splitlines()
+                   if ln.startswith("| ") and not ln.startswith(("| method", "| ---"))]
+    assert pooled_rows == ["paper", "gyro"]
     assert main([*common, "--methods", "gyro,kalmanish"]) == 2
     assert "kalmanish" in capsys.readouterr().err
     del json
+
+
+def test_score_coverage_and_normalised_error_of_a_known_error() -> None:
+    """A constant roll error of 0.5° against σ = 1° is inside 2σ at every sample and has a
+    normalised error of 0.25; the same error against σ = 0.2° is outside everywhere, 6.25."""
+    from estimator import quaternion as quat
+    from estimator.evaluation import score
+
+    n = 200
+    e = np.stack([np.zeros(n), np.radians(np.linspace(-10.0, 10.0, n)),
+                  np.radians(np.linspace(0.0, 90.0, n))], axis=1)
+    truth = quat.from_euler(e)
+    est = quat.from_euler(e + np.radians([0.5, 0.0, 0.0]))
+    for sigma, inside, nees in ((1.0, 1.0, 0.25), (0.2, 0.0, 6.25)):
+        s = score("stabplat", est, truth, 1.0, n, sigma_deg=np.full((n, 3), sigma))
+        assert s.within_2sigma is not None and s.normalised_error is not None
+        assert s.within_2sigma[0] == inside and s.within_2sigma[1:] == (1.0, 1.0)
+        assert abs(s.normalised_error[0] - nees) < 1e-9
+        assert max(s.normalised_error[1:]) < 1e-12
