@@ -10,10 +10,11 @@
   (random constant + first-order Gauss-Markov), accelerometer bias and scale/misalignment, gyro
   scale/misalignment, and pair-term bias, scale and specific-force leakage states, whose
   attitude dynamics are eq. 6 (Earth-rate coupling at the configured latitude); the sensors'
-  output filters are undone before integration. Measurements per filter block: the pair-averaged gravity direction
-  with noise adapted to how far ``|f|`` is from 1 g and to the unexplained innovation power,
-  the squared-rate consistency of the pair differences (their biases calibrated at low rate,
-  the gyro scale at high rate), and a zero-rate update at true rest. See docs/estimator.md.
+  output filters are undone before integration. Measurements per filter block: the
+  pair-averaged gravity direction with noise adapted to how far ``|f|`` is from 1 g and to
+  the unexplained innovation power, the squared-rate consistency of the pair differences
+  (their biases calibrated at low rate, the gyro scale at high rate), and a zero-rate update
+  at true rest. See docs/estimator.md.
 
 The maths are pure functions (``drift_dynamics``, ``gravity_measurement``, ...); the classes
 are thin state holders over :class:`estimator.core.Estimator`.
