@@ -284,6 +284,8 @@ def stream_blocks(
         g_int = g3.copy()
         for b in range(nb):
             for j in range(count[b]):
+                if d2[b, j] <= 0.0:  # never from Estimator.update (time strictly increases)
+                    continue
                 for c in range(3):
                     last = prev[b, 0, c] if j == 0 else g3[b, j - 1, c]
                     g_int[b, j, c] += lead_g * (g3[b, j, c] - last) / d2[b, j]

@@ -365,9 +365,9 @@ def _pooled_coverage(results: list[Any]) -> list[str]:
             continue
         if not lines:
             lines += ["## 2σ coverage across the scenarios", "",
-                      "The fraction of samples within 2σ over all the runs above together "
-                      f"({len(cov)} runs of {len({r.scenario for r in results})} scenarios), "
-                      "per angle:", "",
+                      "The fraction of samples within 2σ, averaged over all the runs above "
+                      f"({len(cov)} runs of {len({r.scenario for r in results})} scenarios, "
+                      "each run the same weight), per angle:", "",
                       "| method | roll | pitch | azimuth | all in 90-99 % |",
                       "| --- | --- | --- | --- | --- |"]
         c = [math.fsum(run[a] for run in cov) / len(cov) for a in range(3)]

@@ -156,11 +156,13 @@ def drift_dynamics(
 ) -> tuple[FloatArray, FloatArray]:
     """Discrete transition ``Φ (NX, NX)`` and process noise ``Q (NX, NX)`` over ``duration`` s.
 
-    Error state ``x = [φ (ENU, rad), b (rad/s), m (rad/s), a (m/s²), vec(δM), vec(G)]``:
-    attitude error (``R_true = (I + [φ×]) R``), the random-constant and Gauss-Markov parts of
-    the gyro drift, the centre accelerometer bias, the gyro scale/misalignment error ``δM`` and
-    the gyro g-sensitivity ``G`` (rad/s per m/s²; both row-major, gyro = (I + δM) ω + b + m +
-    G f), all but φ in platform axes. Continuous model, eq. 6 in vector form:
+    Error state ``x = [φ (ENU, rad), b (rad/s), m (rad/s), a (m/s²), vec(δM), vec(G), p, k,
+    vec(E), vec(D)]``: attitude error (``R_true = (I + [φ×]) R``), the random-constant and
+    Gauss-Markov parts of the gyro drift, the centre accelerometer bias, the gyro
+    scale/misalignment error ``δM`` and the gyro g-sensitivity ``G`` (rad/s per m/s²; both
+    row-major, gyro = (I + δM) ω + b + m + G f), the pair terms' biases p and scales k, the
+    accelerometers' scale/misalignment E (acc = (I + E) f + a) and the pair differences'
+    leakage D, all but φ in platform axes; p wanders slowly, the others after m are constant. Continuous model, eq. 6 in vector form:
     ``φ̇ = −ω_ie × φ − R (b + m + δM ω + G f)`` (the minus because the estimates are removed
     from the gyros), ``ḃ = w_b``, ``ṁ = −m/τ + w_m``, ``ȧ = 0``, ``δṀ = 0``, ``Ġ = 0``.
     ``rate (3,)`` rad/s and ``specific_force (3,)`` m/s² are the block means (platform).
@@ -228,7 +230,8 @@ def schmidt_update(
     ``P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` is exact for any gain, so P stays the covariance
     of the actual error; with no consider state this is the ordinary optimal update. It is
     evaluated expanded, ``P − K (P Hᵀ)ᵀ − P Hᵀ Kᵀ + K S Kᵀ`` (the same matrix, without the
-    n × n × n products).
+    n × n × n products; unlike the product form it does not guard against a negative
+    variance by construction, which the noise floors of R make moot here).
     """
     ph = p @ h.T
     s = h @ ph + r
@@ -261,7 +264,7 @@ def bias_excitation_rate(model: SensorModel, gravity: float) -> float:
     a tilt error only by how ``R a`` moves as the platform turns: over one Gauss-Markov
     correlation time τ that is ``ω τ σ_a / g``. In the same time the unresolved drift moves
     the tilt by about ``σ_m τ``. The rotation separates the two only when the first exceeds
-    the second: ``ω > σ_m g / σ_a`` (1.4 °/s for this board). Below it (a servo-held platform
+    the second: ``ω > σ_m g / σ_a`` (1.5 °/s for this board). Below it (a servo-held platform
     drifting at 0.1 °/s, a stabilised ship) the bias is a consider state.
     """
     return model.gyro_gm_sigma * gravity / model.acc_bias_sigma
@@ -563,7 +566,10 @@ class StabplatEstimator(Estimator):
     Parameters (all optional; one set for every rate and sensor): the :class:`SensorModel`
     fields, ``gravity_gate`` (innovation σ above which a gravity update is de-weighted),
     ``zero_rate`` (bool, rest updates), ``squared_rate`` (bool, pair-difference updates),
-    ``initial_tilt_sigma_deg``.
+    ``initial_tilt_sigma_deg``, ``g_sensitivity_states`` (bool, G estimated instead of
+    considered), ``pair_leak_states`` (bool, the leakage states D), ``lag_compensation``
+    (bool, undo the sensors' output filters), and the tuning-free windows of
+    docs/estimator.md (``rest_window_s``, ``adapt_s``, ...).
     """
 
     method: ClassVar[str] = "stabplat"

@@ -259,3 +259,32 @@ def test_lag_compensation_undoes_the_gyros_output_filter() -> None:
     assert errors[100.0, False] > 0.3  # the lag is there
     assert errors[100.0, True] < 0.6 * errors[100.0, False]
     assert errors[100.0, True] < 1.3 * errors[1e6, False]  # as if there were no filter
+
+
+def test_gravity_jacobian_matches_the_measurement_to_first_order() -> None:
+    """The gravity direction of accelerometers reading ``(I + E) f + a`` on an attitude off
+    by φ: ``H x`` gives the horizontal components to first order in (φ, a, E), with the
+    columns where the state vector keeps them (a wrong sign or a transposed E fails)."""
+    from estimator.filters import NX, gravity_jacobian
+
+    rng = np.random.default_rng(12)
+    g = 9.80665
+    for _ in range(5):
+        r_true = quat.to_matrix1(quat.normalize(rng.normal(size=4)))
+        f = r_true.T @ np.array([0.0, 0.0, g])  # at rest: gravity up, in platform axes
+        x = np.zeros(NX)
+        x[0:3] = rng.normal(0.0, 2e-3, 3)
+        x[9:12] = rng.normal(0.0, 0.03, 3)
+        x[36:45] = rng.normal(0.0, 3e-3, 9)
+        e_mat = x[36:45].reshape(3, 3)
+        measured = (np.eye(3) + e_mat) @ f + x[9:12]
+        # the estimate's attitude: R_true = (I + [φ×]) R, i.e. R = exp(−φ) R_true
+        r_est = quat.to_matrix1(quat.exp_map1(-x[0:3])) @ r_true
+        f_ref = r_est @ measured
+        z = f_ref[:2] / np.linalg.norm(f_ref)
+        h = gravity_jacobian(r_est, measured, g)
+        assert np.all(h[:, 12:36] == 0.0) and np.all(h[:, 45:] == 0.0)
+        np.testing.assert_allclose(h @ x, z, rtol=0.0, atol=0.03 * np.abs(z).max())
+        # and each part alone has its share
+        for part in (slice(0, 3), slice(9, 12), slice(36, 45)):
+            assert np.abs(h[:, part] @ x[part]).max() > 0.0
