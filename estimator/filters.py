@@ -162,7 +162,8 @@ def drift_dynamics(
     scale/misalignment error ``δM`` and the gyro g-sensitivity ``G`` (rad/s per m/s²; both
     row-major, gyro = (I + δM) ω + b + m + G f), the pair terms' biases p and scales k, the
     accelerometers' scale/misalignment E (acc = (I + E) f + a) and the pair differences'
-    leakage D, all but φ in platform axes; p wanders slowly, the others after m are constant. Continuous model, eq. 6 in vector form:
+    leakage D, all but φ in platform axes; p wanders slowly, the others after m are constant.
+    Continuous model, eq. 6 in vector form:
     ``φ̇ = −ω_ie × φ − R (b + m + δM ω + G f)`` (the minus because the estimates are removed
     from the gyros), ``ḃ = w_b``, ``ṁ = −m/τ + w_m``, ``ȧ = 0``, ``δṀ = 0``, ``Ġ = 0``.
     ``rate (3,)`` rad/s and ``specific_force (3,)`` m/s² are the block means (platform).
