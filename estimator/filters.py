@@ -120,17 +120,21 @@ class SensorModel:
         return math.sqrt(self.gyro_noise**2 + self.gyro_sample_noise**2 / rate_hz)
 
 
-def sensor_leads(model: SensorModel) -> tuple[float, float]:
-    """``(τ_gyro, τ_acc)`` s: the time constants ``1/(2π f_c)`` of the gyros' and the
-    accelerometers' first-order output filters (``gyro_bandwidth_hz``, ``acc_bandwidth_hz``;
-    an infinite bandwidth is no filter, 0)."""
+def sensor_leads(model: SensorModel, rate_hz: float) -> tuple[float, float]:
+    """``(lead_gyro, lead_acc)`` s for :func:`estimator._kernels.stream_blocks`.
+
+    The time constants ``1/(2π f_c)`` of the gyros' and the accelerometers' first-order output
+    filters (``gyro_bandwidth_hz``, ``acc_bandwidth_hz``; an infinite bandwidth is no filter,
+    0). The gyro's lead is less half a sample: a sample is the rate at its instant, so the
+    rotation over the interval before it is the trapezoid ``½ (ω_{j−1} + ω_j) dt``, i.e.
+    ``ω_j dt − ½ dt Δω`` (docs/estimator.md, "Sensor lag")."""
     out = []
     for name in ("gyro_bandwidth_hz", "acc_bandwidth_hz"):
         f_c = getattr(model, name)
         if not f_c > 0.0:
             raise InputError(f"{name} must be positive, got {f_c!r}")
         out.append(0.0 if math.isinf(f_c) else 1.0 / (2.0 * math.pi * f_c))
-    return out[0], out[1]
+    return out[0] - 0.5 / rate_hz, out[1]
 
 
 def skew(v: FloatArray) -> FloatArray:
@@ -432,7 +436,7 @@ class _AlignedEstimator(Estimator):
         self.model = replace(SensorModel(), **model_kw)
         # the paper's integration as it has it: the sensors' lag is not undone unless asked
         if bool(params.pop("lag_compensation", False)):
-            self._lead_gyro, self._lead_acc = sensor_leads(self.model)
+            self._lead_gyro, self._lead_acc = sensor_leads(self.model, self.rate_hz)
         self._take_params(params)
 
     def _take_params(self, params: dict[str, Any]) -> None:
@@ -597,7 +601,7 @@ class StabplatEstimator(Estimator):
         self.leak_states = bool(params.pop("pair_leak_states", True))
         # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
         if bool(params.pop("lag_compensation", True)):
-            self._lead_gyro, self._lead_acc = sensor_leads(self.model)
+            self._lead_gyro, self._lead_acc = sensor_leads(self.model, self.rate_hz)
         if params:
             raise InputError(f"stabplat: unknown parameter(s) {sorted(params)}")
 
