@@ -288,3 +288,24 @@ def test_gravity_jacobian_matches_the_measurement_to_first_order() -> None:
         # and each part alone has its share
         for part in (slice(0, 3), slice(9, 12), slice(36, 45)):
             assert np.abs(h[:, part] @ x[part]).max() > 0.0
+
+
+def test_lag_term_integrates_point_samples_by_the_trapezoid() -> None:
+    """A rate ramp about Z, ``ω = α t``, sampled at 100 Hz with no output filter: each sample
+    is the rate at its instant, so the trapezoid is exact, while the plain rectangle (each
+    interval at the rate of its end) runs ahead by half a sample, ``½ α t dt`` of angle."""
+    rate, alpha, dur = 100.0, 0.5, 4.0
+    t = np.arange(1, int(rate * dur) + 1) / rate
+    gyro = np.zeros((len(t), 3))
+    gyro[:, 2] = alpha * np.clip(t - 1.5, 0.0, None)  # at rest through the alignment
+    acc = np.tile([0.0, 0.0, 9.80665], (len(t), 1))
+    truth = 0.5 * alpha * (t[-1] - 1.5) ** 2
+    err = {}
+    for lag in (False, True):
+        est = make_estimator("gyro", rate_hz=rate, earth_rate=False, lag_compensation=lag,
+                             gyro_bandwidth_hz=math.inf)
+        out = est.update(t, gyro, acc)
+        err[lag] = abs(float(quat.to_euler(out.q[-1])[2]) - truth)
+    rectangle = 0.5 * alpha * (t[-1] - 1.5) / rate  # what the rectangle runs ahead by
+    assert err[False] > 0.8 * rectangle
+    assert err[True] < 1e-3 * rectangle
