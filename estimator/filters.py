@@ -137,6 +137,20 @@ def sensor_leads(model: SensorModel, rate_hz: float) -> tuple[float, float]:
     return out[0] - 0.5 / rate_hz, out[1]
 
 
+def _kron_rows(m: FloatArray, v: FloatArray) -> FloatArray:
+    """``M kron(I, vᵀ)`` ``(rows, 9)``: the Jacobian of ``M X v`` in ``vec(X)`` (row-major), column
+    block j being ``M[:, j] vᵀ``."""
+    return (m[:, :, None] * v[None, None, :]).reshape(m.shape[0], 9)
+
+
+def _matrix_prior(diagonal: float, off_diagonal: float) -> list[float]:
+    """The variances of a row-major 3 × 3 error matrix: ``diagonal²`` on its diagonal (scale),
+    ``off_diagonal²`` elsewhere (misalignment)."""
+    var = np.full((3, 3), off_diagonal**2)
+    np.fill_diagonal(var, diagonal**2)
+    return list(var.reshape(-1))
+
+
 def skew(v: FloatArray) -> FloatArray:
     """``[v×] (3, 3)`` so that ``[v×] w = v × w``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -182,10 +196,9 @@ def drift_dynamics(
     top[:, 6:9] = top[:, 3:6]
     if rate is not None:
         # δM ω = kron(I, ωᵀ) vec(δM): column block j of -R·kron is -R[:, j] ωᵀ
-        top[:, 12:21] = -(r_plat_to_ref[:, :, None] * rate[None, None, :]).reshape(3, 9) * dt
+        top[:, 12:21] = -_kron_rows(r_plat_to_ref, rate) * dt
     if specific_force is not None:
-        top[:, 21:30] = (
-            -(r_plat_to_ref[:, :, None] * specific_force[None, None, :]).reshape(3, 9) * dt)
+        top[:, 21:30] = -_kron_rows(r_plat_to_ref, specific_force) * dt
     gm = (-1.0 / model.gyro_gm_tau_s) * dt  # the diagonal of rows 6:9: ṁ = −m/τ
     # rows 0:3 of (F Δt)²: the φ columns of F Δt times its rows 0:3, and the m columns times
     # the m diagonal
@@ -301,7 +314,7 @@ def gravity_jacobian(r_mid: FloatArray, f_plat: FloatArray, gravity: float) -> F
     h[0, 1] = -1.0
     h[1, 0] = 1.0
     h[:, 9:12] = r_mid[0:2, :] / gravity
-    h[:, 36:45] = (r_mid[0:2, :, None] * f_plat[None, None, :]).reshape(2, 9) / gravity
+    h[:, 36:45] = _kron_rows(r_mid[0:2, :], f_plat) / gravity
     return h
 
 
@@ -612,24 +625,19 @@ class StabplatEstimator(Estimator):
         g_bias = math.sqrt(3.0) * m.gyro_g_sensitivity * self.gravity
         bias0 = m.gyro_bias_sigma if self.g_states else math.hypot(m.gyro_bias_sigma, g_bias)
         g_prior = m.gyro_g_sensitivity**2
-        mis = np.full((3, 3), m.gyro_misalignment_sigma**2)
-        np.fill_diagonal(mis, m.gyro_scale_sigma**2)
-        acc_mis = np.full((3, 3), m.acc_misalignment_sigma**2)
-        np.fill_diagonal(acc_mis, m.acc_scale_sigma**2)
-        leak = np.full((3, 3), m.pair_cross_sigma**2 if self.leak_states else 0.0)
-        np.fill_diagonal(leak, m.pair_mismatch_sigma**2 if self.leak_states else 0.0)
+        on = 1.0 if self.leak_states else 0.0
         self.kf.P = np.diag(
             [self.initial_tilt_sigma**2] * 2
             + [self.initial_azimuth_sigma**2]
             + [bias0**2] * 3
             + [m.gyro_gm_sigma**2] * 3
             + [m.acc_bias_sigma**2] * 3
-            + list(mis.reshape(-1))
+            + _matrix_prior(m.gyro_scale_sigma, m.gyro_misalignment_sigma)
             + [g_prior] * 9
             + [m.pair_bias_sigma**2] * 3
             + [m.pair_scale_sigma**2] * 3
-            + list(acc_mis.reshape(-1))
-            + list(leak.reshape(-1))
+            + _matrix_prior(m.acc_scale_sigma, m.acc_misalignment_sigma)
+            + _matrix_prior(on * m.pair_mismatch_sigma, on * m.pair_cross_sigma)
         )
         self._pair_bias = np.zeros(3)
         self._gsens = np.zeros((3, 3))
@@ -890,7 +898,7 @@ class StabplatEstimator(Estimator):
             hz[:, 6:9] = jac
             hz[:, 21:30] = jac @ kron_f
             # true rate ≈ (I − δM) w: ∂s_i/∂δM_jk = −2 w_j w_k for j ≠ i
-            hz[:, 12:21] = (jac[:, :, None] * w[None, None, :]).reshape(3, 9)
+            hz[:, 12:21] = _kron_rows(jac, w)
             hz[:, 30:33] = _EYE3
             # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
             hz[:, 33:36] = np.diag(squares)
