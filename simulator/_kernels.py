@@ -356,12 +356,15 @@ def run_block(
                 + gyro_g[i, 0] * fx + gyro_g[i, 1] * fy + gyro_g[i, 2] * fz
                 + gyro_sigma[i] * rnd[k, R_GYRO + i]
             )
-            g_lp[i] = gyro_alpha * g_lp[i] + (1.0 - gyro_alpha) * x
             b = gyro_gm[0, i] * state[S_GM + i] + gyro_gm[1, i] * rnd[k, R_GM + i]
             state[S_GM + i] = b
             drift = gyro_bias[i] + b
             out_drift[k, i] = drift
+            # the filter's output at t_k has seen the rate up to t_k; the rate w of this step
+            # is that of the interval after t_k, so it enters the filter after the sample
+            # (docs/simulator.md, "Gyros": a sample knows nothing of the future)
             y = g_lp[i] + drift
+            g_lp[i] = gyro_alpha * g_lp[i] + (1.0 - gyro_alpha) * x
             if y > gyro_range:
                 y = gyro_range
             elif y < -gyro_range:

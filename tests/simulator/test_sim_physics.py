@@ -99,7 +99,9 @@ def test_gyro_outputs_are_truth_plus_the_modelled_errors() -> None:
     x = run.truth_rate @ m.T + run.truth_force @ g.T
     alpha = math.exp(-2 * math.pi * model.bandwidth_hz / rate_hz)
     filtered = lfilter([1 - alpha], [1, -alpha], x, axis=0, zi=alpha * x[:1])[0]
-    residual = run.gyro - (filtered + run.truth_drift)
+    # causal: the sample at t_k is the filter's output having seen the rates up to t_k, and
+    # truth_rate[k] is the rate of the interval after t_k, so it shows from sample k + 1 on
+    residual = run.gyro[1:] - (filtered[:-1] + run.truth_drift[1:])
     sigma_w = math.radians(model.noise_density_dps_rthz) * math.sqrt(rate_hz)
     analog = sigma_w**2 * (1 - alpha) / (1 + alpha)
     adc = GYRO_NOMINAL_SCALE**2 * (1.0 + 1.0 / 12.0)  # 1 LSB rms noise + quantisation
@@ -107,6 +109,25 @@ def test_gyro_outputs_are_truth_plus_the_modelled_errors() -> None:
     assert np.allclose(residual.std(axis=0), expected_sigma, rtol=0.1)
     # the filtered noise is correlated over a few samples: a quarter of N are independent
     assert np.abs(residual.mean(axis=0)).max() < 5 * expected_sigma / math.sqrt(len(run) / 4)
+
+
+def test_a_gyro_sample_knows_the_rate_up_to_its_instant_and_no_further() -> None:
+    """Causality at fast rate changes: the sample at t_k is the filter's output after the
+    rates up to t_k (truth_rate[k - 1] the last of them), so among the alignments of the
+    filtered truth one sample late fits best; the same alignment or two samples late leave
+    the rate change of one sample in the residual."""
+    run = simulate("slew", 8.0, seed=3)
+    real = run.meta["sensor_models"]["gyro_realised"]
+    x = (run.truth_rate @ np.asarray(real["scale_misalignment"]).T
+         + run.truth_force @ np.asarray(real["g_sensitivity_rad_s_per_m_s2"]).T)
+    alpha = math.exp(-2 * math.pi * GyroModel().bandwidth_hz / 5000.0)
+    filtered = lfilter([1 - alpha], [1, -alpha], x, axis=0, zi=alpha * x[:1])[0]
+    assert np.degrees(np.abs(run.truth_rate).max()) > 150.0  # fast enough to tell
+    spread = {}
+    for late in (0, 1, 2):
+        fit = filtered[2 - late : len(filtered) - late] + run.truth_drift[2:]
+        spread[late] = float(np.sum((run.gyro[2:] - fit).std(axis=0) ** 2))
+    assert spread[1] < 0.97 * min(spread[0], spread[2])
 
 
 def test_allan_deviation_shows_the_modelled_arw_and_bias_instability() -> None:
