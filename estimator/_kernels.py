@@ -192,13 +192,13 @@ def stream_blocks(
 ) -> tuple[
     FloatArray, FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, FloatArray,
     FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
-    FloatArray, FloatArray, NDArray[np.int64], int,
+    FloatArray, FloatArray, NDArray[np.int64], int, FloatArray,
 ]:
     """The per-block arrays of ``n_pend`` pending samples followed by the new ``t (n,)`` s,
     ``gyro (n, 3)`` rad/s, ``acc (n, 6)`` or ``(n, 3)`` m/s², in blocks of ``k`` samples.
 
     Returns ``(gyro, f, dt, valid, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
-    gyro_std, pair_mean, count, n_pend')`` in the shapes of ``Blocks``. Per new sample:
+    gyro_std, pair_mean, count, n_pend', f_mid)`` in the shapes of ``Blocks``. Per new sample:
     ``dt = min(t − t_before, 0.25)`` with ``t_prev`` before the first; a six-accelerometer row
     gives the centre specific force ``f = ½ (a_p + a_n)`` and the pair terms
     ``s = (a_n − a_p) / (2 L)`` (:func:`estimator.sixacc.pair_average` and
@@ -219,6 +219,15 @@ def stream_blocks(
     specific force and pair terms of the sample before the first pending one (NaN before
     any sample: the first sample then stands for its own predecessor); updated in place for
     the next call. With both leads 0 the result is bit for bit that without them.
+
+    ``f_mid (nb, 3)``: the block's mean specific force with the block's own rotation undone,
+    in the platform axes of its mid sample ``k // 2 − 1`` (the filter step's attitude): each
+    sample's ``f`` is turned by the coning-compensated rotation ``exp(S_j + C_j)`` from the
+    block start, and the mean back by that of the mid sample. The plain mean rotated by the
+    mid attitude tilts the vertical in second order of the turn inside the block,
+    ``(ω T)² sin 2ψ / 48`` (ψ the angle of the turn's axis from the vertical): 0.06° RMS over
+    the 50 ms blocks of the ``slew`` scenario (docs/estimator.md, "Gravity"). It takes the same
+    lag shift as ``f_mean``.
     """
     n_new = t.shape[0]
     n = n_pend + n_new
@@ -318,6 +327,14 @@ def stream_blocks(
                 f_mean[b, c] += lead_a * (f3[b, last, c] - prev[b, 1, c]) / span
                 if six:
                     pair_mean[b, c] += lead_a * (s3[b, last, c] - prev[b, 2, c]) / span
+    f_mid = block_rotated_means(S, C, f3, count, k // 2 - 1 if k > 1 else 0)
+    if lead_a != 0.0:
+        for b in range(nb):
+            span = tau[b, count[b] - 1]
+            if span <= 0.0:
+                continue
+            for c in range(3):
+                f_mid[b, c] += lead_a * (f3[b, count[b] - 1, c] - prev[b, 1, c]) / span
     # the predecessor of the next call's first pending sample
     p = n - n_left - 1
     if p >= 0:
@@ -326,7 +343,49 @@ def stream_blocks(
             prior[1, c] = f3[p // k, p % k, c]
             prior[2, c] = s3[p // k, p % k, c] if six else 0.0
     return (g3, f3, d2, valid, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
-            gyro_std, pair_mean, count, n_left)
+            gyro_std, pair_mean, count, n_left, f_mid)
+
+
+@njit(cache=True)
+def _rotate1(
+    qw: float, qx: float, qy: float, qz: float, vx: float, vy: float, vz: float
+) -> tuple[float, float, float]:
+    """``q v q*`` of a unit quaternion ``q`` and ``v``: ``v + 2 w (u × v) + 2 u × (u × v)``."""
+    cx = qy * vz - qz * vy
+    cy = qz * vx - qx * vz
+    cz = qx * vy - qy * vx
+    return (vx + 2.0 * (qw * cx + qy * cz - qz * cy),
+            vy + 2.0 * (qw * cy + qz * cx - qx * cz),
+            vz + 2.0 * (qw * cz + qx * cy - qy * cx))
+
+
+@njit(cache=True)
+def block_rotated_means(
+    S: FloatArray, C: FloatArray, f3: FloatArray, count: NDArray[np.int64], mid: int
+) -> FloatArray:
+    """``(nb, 3)``: per block, the mean of ``exp(α_mid)* exp(α_j) f_j`` over its valid samples,
+    ``α_j = S_j + C_j`` the rotation vector from the block start to sample ``j`` (the mid
+    sample ``min(mid, count − 1)``): the mean specific force in the mid sample's axes."""
+    nb = f3.shape[0]
+    out = np.zeros((nb, 3))
+    for b in range(nb):
+        cnt = count[b]
+        if cnt <= 0:
+            continue
+        m0 = m1 = m2 = 0.0
+        for j in range(cnt):
+            qw, qx, qy, qz = _exp_map1(S[b, j, 0] + C[b, j, 0], S[b, j, 1] + C[b, j, 1],
+                                       S[b, j, 2] + C[b, j, 2])
+            r0, r1, r2 = _rotate1(qw, qx, qy, qz, f3[b, j, 0], f3[b, j, 1], f3[b, j, 2])
+            m0 += r0
+            m1 += r1
+            m2 += r2
+        h = min(mid, cnt - 1)
+        qw, qx, qy, qz = _exp_map1(S[b, h, 0] + C[b, h, 0], S[b, h, 1] + C[b, h, 1],
+                                   S[b, h, 2] + C[b, h, 2])
+        w = 1.0 / cnt
+        out[b, 0], out[b, 1], out[b, 2] = _rotate1(qw, -qx, -qy, -qz, m0 * w, m1 * w, m2 * w)
+    return out
 
 
 @njit(cache=True)

@@ -118,7 +118,9 @@ class Blocks:
     ``α'_k = S_k − β τ_k + C_k − ½ (A_k × β + β × B_k)``.
     Per block ``(nb, ·)``: ``f_mean``, ``f_std`` (m/s², RMS deviation inside the block),
     ``gyro_mean``, ``gyro_sq_mean`` (rad²/s²), ``gyro_std``, ``pair_mean`` (pair terms
-    ``s_i`` rad²/s², NaN for a triad), ``count`` (valid samples), ``duration`` (s).
+    ``s_i`` rad²/s², NaN for a triad), ``count`` (valid samples), ``duration`` (s), ``f_mid``
+    (the mean specific force in the axes of the mid sample, the block's own rotation undone:
+    the gravity measurement's).
     """
 
     gyro: FloatArray
@@ -139,6 +141,7 @@ class Blocks:
     pair_mean: FloatArray
     count: NDArray[np.intp]
     duration: FloatArray
+    f_mid: FloatArray
 
     def alpha(self, b: int, k: int, beta: FloatArray) -> FloatArray:
         """Rotation vector ``(3,)`` rad from block ``b``'s start to its sample ``k``, drift β."""
@@ -340,13 +343,14 @@ class Estimator(ABC):
         :func:`estimator._kernels.stream_blocks`); keeps the incomplete last block pending."""
         pg, pf, ps, pd = self._pending
         (g3, f3, d2, v2, S, tau, C, A, B, F, f_mean, f_std, gyro_mean, gyro_sq_mean, gyro_std,
-         pair_mean, count, self._n_pending) = stream_blocks(
+         pair_mean, count, self._n_pending, f_mid) = stream_blocks(
             tt, g, a, t_prev, self.lever_arm_m, self.block, pg, pf, ps, pd, self._n_pending,
             self._before, self._lead_gyro, self._lead_acc)
         return Blocks(
             gyro=g3, f=f3, dt=d2, valid=v2, F=F, S=S, tau=tau, C=C, A=A, B=B,
             f_mean=f_mean, f_std=f_std, gyro_mean=gyro_mean, gyro_sq_mean=gyro_sq_mean,
             gyro_std=gyro_std, pair_mean=pair_mean, count=count, duration=tau[:, -1],
+            f_mid=f_mid,
         )
 
     def _process(self, tt: FloatArray, g: FloatArray, a: FloatArray, t_prev: float) -> Estimate:

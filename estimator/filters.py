@@ -837,13 +837,15 @@ class StabplatEstimator(Estimator):
         # 1. gravity direction from the (pair-averaged) specific force, bias removed, averaged
         # over a window of gravity_window_s: vibration averages out inside it, and the window
         # means, not the blocks, set the adaptive noise (docs/estimator.md, "Gravity")
-        f_ref = r_mid @ f_plat
+        # (the block's mean in the axes of its mid sample, its own turn undone: f_mid)
+        f_grav = self._corrected(blocks.f_mid[b])
+        f_ref = r_mid @ f_grav
         self._g_sum += f_ref * n
         self._g_n += n
         self._g_dt += dt
-        self._g_excess += abs(math.sqrt(float(f_plat @ f_plat)) - self.gravity) * dt
+        self._g_excess += abs(math.sqrt(float(f_grav @ f_grav)) - self.gravity) * dt
         if self._g_dt >= self.gravity_window_s - 1e-9:
-            self._gravity_update(r_mid, f_plat, six, z_rows, h_rows, r_diag, p)
+            self._gravity_update(r_mid, f_grav, six, z_rows, h_rows, r_diag, p)
 
         j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
         kron_f = j[:, 6:15]  # ∂(G f)/∂vec(G) = kron(I, f_gᵀ)

@@ -231,7 +231,7 @@ def test_stream_blocks_equal_the_numpy_formulation_bit_for_bit(cols: int) -> Non
     """Chunks of every kind (inside one block, across several, ending on a block edge, one
     sample) carried over as pending: each call's blocks are those numpy gives for the pending
     and new samples together, bit for bit."""
-    from estimator._kernels import stream_blocks
+    from estimator._kernels import block_rotated_means, stream_blocks
 
     k = 25
     lever = np.array([0.1, 0.12, 0.09])
@@ -252,9 +252,12 @@ def test_stream_blocks_equal_the_numpy_formulation_bit_for_bit(cols: int) -> Non
         first = start - n_pend  # the pending samples lead the blocks
         want = _numpy_blocks(tt[first:stop], g[first:stop], a[first:stop],
                              tt[first - 1] if first else t_prev, k, lever)
-        for name, value in zip(_BLOCK_FIELDS, got[:-1], strict=True):
+        for name, value in zip(_BLOCK_FIELDS, got[:-2], strict=True):
             np.testing.assert_array_equal(value, want[name], err_msg=name)
-        n_pend = got[-1]
+        # the rotated means: block_rotated_means of those blocks (tested on its own below)
+        np.testing.assert_array_equal(got[-1], block_rotated_means(
+            want["S"], want["C"], want["f"], want["count"], k // 2 - 1))
+        n_pend = got[-2]
         assert n_pend == (stop - first) % k
         start = stop
     assert start == n
@@ -330,7 +333,7 @@ def test_stream_blocks_undo_the_sensor_lag_as_the_differentiated_rate_would(cols
     chunks of every kind with the predecessor carried across calls; the block means are
     shifted by ``τ (y_last − y_before) / T`` and the gyro's spread is left alone (leads of 0:
     the test above)."""
-    from estimator._kernels import stream_blocks
+    from estimator._kernels import block_rotated_means, stream_blocks
 
     k, lead_g, lead_a = 25, 1.6e-3, 1.1e-4
     lever = np.array([0.1, 0.12, 0.09])
@@ -354,7 +357,7 @@ def test_stream_blocks_undo_the_sensor_lag_as_the_differentiated_rate_would(cols
                                 tt[start - 1] if start else t_prev, lever, k, *pend, n_pend,
                                 prior, lg, la)
             out.append((start - n_pend, got))
-            n_pend = got[-1]
+            n_pend = got[-2]
             start = stop
         return out
 
@@ -363,15 +366,16 @@ def test_stream_blocks_undo_the_sensor_lag_as_the_differentiated_rate_would(cols
     f = 0.5 * (a[:, 0::2] + a[:, 1::2]) if cols == 6 else a
     s = (a[:, 1::2] - a[:, 0::2]) / (2.0 * lever) if cols == 6 else None
     for (first, got), (_, ref), (_, comp) in zip(lagged, plain, compensated, strict=True):
-        fields = dict(zip(_BLOCK_FIELDS, got[:-1], strict=True))
-        ref_f = dict(zip(_BLOCK_FIELDS, ref[:-1], strict=True))
-        comp_f = dict(zip(_BLOCK_FIELDS, comp[:-1], strict=True))
+        fields = dict(zip(_BLOCK_FIELDS, got[:-2], strict=True))
+        ref_f = dict(zip(_BLOCK_FIELDS, ref[:-2], strict=True))
+        comp_f = dict(zip(_BLOCK_FIELDS, comp[:-2], strict=True))
         for name in ("S", "C", "A", "B"):
             np.testing.assert_allclose(fields[name], comp_f[name], rtol=0, atol=1e-12,
                                        err_msg=name)
         np.testing.assert_array_equal(fields["gyro"], ref_f["gyro"])  # outputs use y itself
         np.testing.assert_allclose(fields["gyro_std"], ref_f["gyro_std"], rtol=1e-9)
         count = fields["count"]
+        rotated = block_rotated_means(fields["S"], fields["C"], fields["f"], count, k // 2 - 1)
         for b in range(len(count)):
             i0 = first + b * k
             i1 = i0 + int(count[b]) - 1
@@ -383,7 +387,61 @@ def test_stream_blocks_undo_the_sensor_lag_as_the_differentiated_rate_would(cols
             np.testing.assert_allclose(
                 fields["f_mean"][b], f[i0:i1 + 1].mean(axis=0)
                 + lead_a * (f[i1] - f[before]) / span, rtol=0, atol=1e-12)
+            # the rotated mean takes the same shift
+            np.testing.assert_allclose(
+                got[-1][b], rotated[b] + lead_a * (f[i1] - f[before]) / span, rtol=0,
+                atol=1e-12)
             if s is not None:
                 np.testing.assert_allclose(
                     fields["pair_mean"][b], s[i0:i1 + 1].mean(axis=0)
                     + lead_a * (s[i1] - s[before]) / span, rtol=0, atol=1e-9)
+
+
+def test_block_rotated_means_equal_the_quaternion_module() -> None:
+    """The mean specific force in the mid sample's axes, against quaternion-module rotations;
+    the last block only partly filled."""
+    from estimator._kernels import block_rotated_means
+
+    g3, d2 = _blocks(7)
+    nb, k = d2.shape
+    rng = np.random.default_rng(8)
+    f3 = rng.normal(0.0, 5.0, (nb, k, 3))
+    count = np.full(nb, k, dtype=np.int64)
+    count[-1] = 9
+    S, tau, C, A, B = _numpy_integrals(g3, d2)
+    got = block_rotated_means(S, C, f3, count, k // 2 - 1)
+    for b in range(nb):
+        n = int(count[b])
+        q = quat.exp_map(S[b, :n] + C[b, :n])
+        mean = quat.rotate(q, f3[b, :n]).mean(axis=0)
+        mid = quat.exp_map((S[b] + C[b])[min(k // 2 - 1, n - 1)])
+        np.testing.assert_allclose(got[b], quat.rotate(quat.conjugate(mid), mean), atol=1e-12)
+
+
+def test_rotated_block_mean_keeps_the_vertical_in_a_fast_turn() -> None:
+    """A 4 rad/s turn about an axis 45° from the vertical, 50 ms blocks: the plain block mean
+    turned by the mid attitude tilts the vertical by (ω T)² sin 2ψ / 48 ≈ 0.05° (ψ = 45° the
+    axis from the vertical); the mean with the
+    block's own rotation undone keeps it to the coning rounding."""
+    from estimator._kernels import block_rotated_means
+
+    k, dt, rate = 250, 2e-4, 4.0
+    axis = np.array([np.sqrt(0.5), 0.0, np.sqrt(0.5)])
+    t = np.arange(k) * dt
+    q = quat.exp_map(np.outer(t, axis * rate))  # platform -> reference, from the block start
+    gravity = np.array([0.0, 0.0, 9.80665])
+    f = quat.rotate(quat.conjugate(q), np.broadcast_to(gravity, (k, 3)))  # reads +g up
+    g3 = np.broadcast_to(axis * rate, (1, k, 3)).copy()
+    d2 = np.full((1, k), dt)
+    d2[0, 0] = 0.0  # the block starts at the first sample
+    S, tau, C, A, B = _numpy_integrals(g3, d2)
+    mid = k // 2 - 1
+    rotated = block_rotated_means(S, C, f[None], np.array([k]), mid)[0]
+    up_rotated = quat.rotate(q[mid], rotated)
+    up_plain = quat.rotate(q[mid], f.mean(axis=0))
+
+    def tilt_deg(v: np.ndarray) -> float:
+        return float(np.degrees(np.arctan2(np.hypot(v[0], v[1]), v[2])))
+
+    assert tilt_deg(up_rotated) < 1e-6
+    assert tilt_deg(up_plain) > 0.05
