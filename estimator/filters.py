@@ -66,7 +66,8 @@ class SensorModel:
     IEEE 952 floor convention); ``gyro_bias_walk`` rad/s/√s, slow wander of the constant;
     ``gyro_scale_sigma`` and ``gyro_misalignment_sigma`` (rad), the residual scale error and
     axis misalignment after nominal calibration (0.5 %, 1 mrad); ``gyro_g_sensitivity``
-    (rad/s per m/s²), 1-σ of each of the nine g-sensitivity terms (±0.05 °/s/g uniform);
+    (rad/s per m/s²), 1-σ of each of the nine g-sensitivity terms (±0.01 °/s/g uniform, a
+    typical unit; the datasheet bounds it by 0.05 °/s/g: set it from your unit's calibration);
     ``pair_bias_sigma`` rad²/s², the bias of each pair term ``Δa/(2L)`` (5 mg sensor biases and
     0.5 % scale mismatch against 1 g, over 2 L = 0.2 m), ``pair_bias_walk`` rad²/s²/√s,
     ``pair_scale_sigma``, the scale error of each pair term (the mean of its two sensors'
@@ -92,7 +93,7 @@ class SensorModel:
     gyro_bias_walk: float = 1.0e-8
     gyro_scale_sigma: float = 0.005
     gyro_misalignment_sigma: float = 1.0e-3
-    gyro_g_sensitivity: float = math.radians(0.05) / 9.80665 / math.sqrt(3.0)
+    gyro_g_sensitivity: float = math.radians(0.01) / 9.80665 / math.sqrt(3.0)
     pair_bias_sigma: float = 0.5
     pair_bias_walk: float = 0.01
     pair_scale_sigma: float = 0.005 / math.sqrt(2.0)
