@@ -313,6 +313,7 @@ def stream_blocks(
     gyro_std = np.empty(nb)
     block_summaries(g3, f3, d2, s3, count, F, f_mean, f_std, gyro_mean, gyro_sq_mean,
                     gyro_std, pair_mean)
+    f_mid = block_rotated_means(S, C, f3, count, k // 2 - 1 if k > 1 else 0)
     if lead_g != 0.0 or lead_a != 0.0:
         for b in range(nb):
             last = count[b] - 1
@@ -324,17 +325,11 @@ def stream_blocks(
                 shifted = gm + lead_g * (g3[b, last, c] - prev[b, 0, c]) / span
                 gyro_sq_mean[b, c] += shifted * shifted - gm * gm  # the variance stays
                 gyro_mean[b, c] = shifted
-                f_mean[b, c] += lead_a * (f3[b, last, c] - prev[b, 1, c]) / span
+                f_shift = lead_a * (f3[b, last, c] - prev[b, 1, c]) / span
+                f_mean[b, c] += f_shift
+                f_mid[b, c] += f_shift
                 if six:
                     pair_mean[b, c] += lead_a * (s3[b, last, c] - prev[b, 2, c]) / span
-    f_mid = block_rotated_means(S, C, f3, count, k // 2 - 1 if k > 1 else 0)
-    if lead_a != 0.0:
-        for b in range(nb):
-            span = tau[b, count[b] - 1]
-            if span <= 0.0:
-                continue
-            for c in range(3):
-                f_mid[b, c] += lead_a * (f3[b, count[b] - 1, c] - prev[b, 1, c]) / span
     # the predecessor of the next call's first pending sample
     p = n - n_left - 1
     if p >= 0:

@@ -362,7 +362,7 @@ def run_block(
             out_drift[k, i] = drift
             # the filter's output at t_k has seen the rate up to t_k; the rate w of this step
             # is that of the interval after t_k, so it enters the filter after the sample
-            # (docs/simulator.md, "Gyros": a sample knows nothing of the future)
+            # (docs/simulator.md, "Sample timing": a sample knows nothing of the future)
             y = g_lp[i] + drift
             g_lp[i] = gyro_alpha * g_lp[i] + (1.0 - gyro_alpha) * x
             if y > gyro_range:
