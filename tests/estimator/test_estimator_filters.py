@@ -309,3 +309,19 @@ def test_lag_term_integrates_point_samples_by_the_trapezoid() -> None:
     rectangle = 0.5 * alpha * (t[-1] - 1.5) / rate  # what the rectangle runs ahead by
     assert err[False] > 0.8 * rectangle
     assert err[True] < 1e-3 * rectangle
+
+
+def test_gravity_measurement_undoes_the_turn_inside_each_block() -> None:
+    """A perfect triad turning at 4 rad/s about an axis 45° off the vertical, 20 s at 5 kHz:
+    gravity seen in the block's mid-sample axes keeps the filter level to a few thousandths
+    of a degree. The plain block mean turned by the mid attitude would hold it 0.05° off
+    ((ω T)² sin 2ψ / 48 for 50 ms blocks) for the whole run."""
+    rate, hz = 4.0, 5000.0
+    axis = np.array([math.sqrt(0.5), 0.0, math.sqrt(0.5)])
+    t = np.arange(int(20.0 * hz)) / hz
+    q = quat.exp_map(np.outer(t, axis * rate))  # platform -> reference
+    f = quat.rotate(quat.conjugate(q), np.broadcast_to([0.0, 0.0, 9.80665], (len(t), 3)))
+    gyro = np.broadcast_to(axis * rate, (len(t), 3)).copy()
+    est = make_estimator("stabplat", rate_hz=hz, earth_rate=False, lag_compensation=False)
+    tilt = np.degrees(tilt_angle(est.update(t, gyro, f).q, q))[t > 2.0]
+    assert float(np.sqrt(np.mean(tilt**2))) < 0.01

@@ -444,4 +444,4 @@ def test_rotated_block_mean_keeps_the_vertical_in_a_fast_turn() -> None:
         return float(np.degrees(np.arctan2(np.hypot(v[0], v[1]), v[2])))
 
     assert tilt_deg(up_rotated) < 1e-6
-    assert tilt_deg(up_plain) > 0.05
+    assert tilt_deg(up_plain) > 0.04
