@@ -753,7 +753,8 @@ class StabplatEstimator(Estimator):
         """Self-alignment over the first ``align_s``: level on the mean specific force (ENU),
         with its spread as the tilt uncertainty; at the end, one gravity update with that noise
         gives the tilt its correlation with the accelerometer-bias states."""
-        f_ref = quat.rotate(q_mid, self._corrected(blocks.f_mean[b]))
+        f_plat = self._corrected(blocks.f_mean[b])
+        f_ref = quat.rotate(q_mid, f_plat)
         n = int(blocks.count[b])
         self._f_sum += f_ref * n
         self._f_sq += np.sum(f_ref[:2] ** 2) * n
@@ -778,8 +779,7 @@ class StabplatEstimator(Estimator):
                              + m.acc_misalignment_sigma**2)
         if self._t_elapsed + float(blocks.duration[b]) > self.align_s:  # the last block
             p[0, 0] = p[1, 1] = math.radians(10.0) ** 2
-            _, hz, _ = gravity_measurement(self._corrected(blocks.f_mean[b]), self._q,
-                                           self.gravity)
+            _, hz, _ = gravity_measurement(f_plat, self._q, self.gravity)
             self.kf.update(np.zeros((2, 1)), R=np.eye(2) * max(var, 1e-12), H=hz)
             self.kf.x[:] = 0.0  # the nominal is already level: keep only the covariance
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
