@@ -289,6 +289,7 @@ class Recorder:
             self.path.replace(self.path.with_name(f"{self.path.name}.1"))
 
     def _open_part(self, now_mono: float) -> None:
+        part = self.parts  # 0 for the first part: the number in the header and in the log
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             if self.path.exists():
@@ -296,7 +297,7 @@ class Recorder:
             fh = self.path.open("wb")
             header = _header_bytes(
                 time.time() - (time.monotonic() - now_mono),
-                {**self.metadata, "part": self.parts},
+                {**self.metadata, "part": part},
             )
             fh.write(header)
         except OSError as exc:
@@ -305,7 +306,7 @@ class Recorder:
         self._part_bytes = self._part_header_bytes = len(header)
         self.parts += 1
         self.written_bytes += len(header)
-        log.info("recording raw bytes to %s (part %d)", self.path, self.parts)
+        log.info("recording raw bytes to %s (part %d)", self.path, part)
 
     def _close_part(self) -> None:
         fh, self._fh = self._fh, None
