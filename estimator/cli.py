@@ -73,9 +73,11 @@ def read_sensors_csv(path: str | Path) -> tuple[Any, Any, Any]:
                        if not _is_float(fields[j]))
             raise ValueError(f"{p} line {i + 2}: column {bad} is not a number") from None
         if not all(math.isfinite(v) for v in vals):
-            bad = next(h for h, v in zip(("t", *_GYRO, *acc_cols), vals, strict=True)
-                       if not math.isfinite(v))
-            raise ValueError(f"{p} line {i + 2}: column {bad} is not finite ({fields[idx[0]]})")
+            bad, j = next((h, j) for h, j, v in zip(("t", *_GYRO, *acc_cols), idx, vals,
+                                                     strict=True) if not math.isfinite(v))
+            raise ValueError(
+                f"{p} line {i + 2}: column {bad} is not finite ({fields[j].strip()})"
+            )
         data[i] = vals
     if len(data) == 0:
         raise ValueError(f"{p}: no samples after the header")
