@@ -267,6 +267,11 @@ class GatewaySettings(BaseSettings):
             )
         return v
 
+    @model_validator(mode="after")
+    def _nameable(self) -> GatewaySettings:
+        _ = self.device_name  # a port no name can be derived from is refused now, not at run
+        return self
+
     @property
     def device_name(self) -> str:
         """The name under ``stabplat/<device>/``: configured, else ``sim`` or the port's name."""
@@ -300,9 +305,25 @@ class GatewaySettings(BaseSettings):
 
 
 def _port_device_name(port: str) -> str:
-    name = port.rstrip("/").rsplit("/", 1)[-1] or "serial"
-    for ch in ":*$?# ":
+    """A name a person recognises for ``port`` (docs/gateway.md, "Device name"): a path's last
+    component (``ttyUSB0``, a ``/dev/serial/by-id/`` name), with its directory in front when it
+    is a bare number (a pty's ``/dev/pts/3`` is ``pts-3``); a URL's scheme and address
+    (``socket-127.0.0.1_5000``). Raises ``ValueError`` asking for ``--device`` when the result
+    holds no letter."""
+    scheme, sep, rest = port.partition("://")
+    if sep:
+        name = f"{scheme}-{rest.strip('/')}" if rest.strip("/") else scheme
+    else:
+        parts = [p for p in port.split("/") if p]
+        name = parts[-1] if parts else ""
+        if not any(ch.isalpha() for ch in name) and len(parts) > 1:
+            name = f"{parts[-2]}-{name}"
+    for ch in "/:*$?# ":
         name = name.replace(ch, "_")
+    if not any(ch.isalpha() for ch in name):
+        raise ValueError(
+            f"cannot name the device after the port {port!r}: give it a name with --device NAME"
+        )
     return name
 
 
