@@ -20,23 +20,32 @@ OUTPUT_COLUMNS = (
     "t", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "azimuth_deg",
     "sigma_roll_deg", "sigma_pitch_deg", "sigma_azimuth_deg", "drift_x", "drift_y", "drift_z",
 )
+# digits after the point per column (docs/formats.md, "est.csv"): the time as sensors.csv
+# writes it, the quaternion and the drift as truth.csv does, degrees to 1e-9 (2e-11 rad)
+OUTPUT_DECIMALS = (7, 12, 12, 12, 12, 9, 9, 9, 9, 9, 9, 12, 12, 12)
 _GYRO = ("gyro_x", "gyro_y", "gyro_z")
 _SIX = ("acc_xp", "acc_xn", "acc_yp", "acc_yn", "acc_zp", "acc_zn")
 _TRIAD = ("acc_x", "acc_y", "acc_z")
+
+
+_READ_STEP = 50_000  # rows between progress updates
 
 
 class _InputFileError(Exception):
     """A problem with an input file, already phrased for the user."""
 
 
-def read_sensors_csv(path: str | Path) -> tuple[Any, Any, Any]:
-    """Read ``t (N,)``, ``gyro (N, 3)`` and ``acc (N, 6)`` or ``(N, 3)`` from a sensors.csv.
+def read_sensors_csv(path: str | Path, progress: bool = False) -> tuple[Any, Any, Any]:
+    """Read ``t (N,)``, ``gyro (N, 3)`` and ``acc (N, 6)`` or ``(N, 3)`` from a sensors.csv;
+    ``progress``: a bar on a terminal.
 
     Raises ``ValueError`` with the file line (1-based, header = line 1) of the first problem:
     missing columns, a wrong field count, a value that is not a finite number, time that does
     not increase.
     """
     import numpy as np
+
+    from .offline_io import progress_bar
 
     p = Path(path)
     try:
@@ -59,26 +68,33 @@ def read_sensors_csv(path: str | Path) -> tuple[Any, Any, Any]:
     n = len(rows)
     data = np.empty((n, len(idx)))
     width = len(header)
-    for i, ln in enumerate(rows):
-        fields = ln.split(",")
-        if len(fields) != width:
-            if not ln.strip() and i == n - 1:
-                data = data[:i]
-                break
-            raise ValueError(f"{p} line {i + 2}: {len(fields)} fields, header has {width}")
-        try:
-            vals = [float(fields[j]) for j in idx]
-        except ValueError:
-            bad = next(h for h, j in zip(("t", *_GYRO, *acc_cols), idx, strict=True)
-                       if not _is_float(fields[j]))
-            raise ValueError(f"{p} line {i + 2}: column {bad} is not a number") from None
-        if not all(math.isfinite(v) for v in vals):
-            bad, j = next((h, j) for h, j, v in zip(("t", *_GYRO, *acc_cols), idx, vals,
-                                                     strict=True) if not math.isfinite(v))
-            raise ValueError(
-                f"{p} line {i + 2}: column {bad} is not finite ({fields[j].strip()})"
-            )
-        data[i] = vals
+    bar = progress_bar(n, "read", progress)
+    try:
+        for i, ln in enumerate(rows):
+            if bar is not None and i % _READ_STEP == 0:
+                bar.update(min(n, i + _READ_STEP) - i)
+            fields = ln.split(",")
+            if len(fields) != width:
+                if not ln.strip() and i == n - 1:
+                    data = data[:i]
+                    break
+                raise ValueError(f"{p} line {i + 2}: {len(fields)} fields, header has {width}")
+            try:
+                vals = [float(fields[j]) for j in idx]
+            except ValueError:
+                bad = next(h for h, j in zip(("t", *_GYRO, *acc_cols), idx, strict=True)
+                           if not _is_float(fields[j]))
+                raise ValueError(f"{p} line {i + 2}: column {bad} is not a number") from None
+            if not all(math.isfinite(v) for v in vals):
+                bad, j = next((h, j) for h, j, v in zip(("t", *_GYRO, *acc_cols), idx, vals,
+                                                         strict=True) if not math.isfinite(v))
+                raise ValueError(
+                    f"{p} line {i + 2}: column {bad} is not finite ({fields[j].strip()})"
+                )
+            data[i] = vals
+    finally:
+        if bar is not None:
+            bar.close()
     if len(data) == 0:
         raise ValueError(f"{p}: no samples after the header")
     t = data[:, 0]
@@ -99,14 +115,13 @@ def _is_float(s: str) -> bool:
     return True
 
 
-def write_estimate_csv(path: str | Path, est: Any) -> None:
-    """Write an :class:`estimator.Estimate` with :data:`OUTPUT_COLUMNS`."""
-    import numpy as np
+def write_estimate_csv(path: str | Path, est: Any, bar: Any = None) -> None:
+    """Write an :class:`estimator.Estimate` with :data:`OUTPUT_COLUMNS` in the fixed-point
+    format of every stabplat CSV (:data:`OUTPUT_DECIMALS`); ``bar``: a tqdm bar to update."""
+    from .offline_io import write_csv
 
-    table = np.column_stack([est.t, est.q, est.euler_deg, est.sigma_deg, est.drift])
-    with open(path, "w", encoding="utf-8", newline="") as fh:
-        fh.write(",".join(OUTPUT_COLUMNS) + "\n")
-        np.savetxt(fh, table, delimiter=",", fmt="%.10g")
+    parts = (est.t, est.q, est.euler_deg, est.sigma_deg, est.drift)
+    write_csv(path, OUTPUT_COLUMNS, parts, OUTPUT_DECIMALS, bar)
 
 
 def _parse_lever(text: str) -> tuple[float, float, float]:
@@ -134,11 +149,16 @@ def _parse_seeds(text: str) -> list[int]:
 
 
 def _estimate(args: argparse.Namespace) -> int:
-    from .api import estimate_offline
     from .errors import EstimatorError
+    from .offline_io import output_problem, progress_bar
 
+    problem = output_problem(args.output)  # before 47 s of work, not after
+    if problem is not None:
+        print(f"stabplat estimate: error: {problem}", file=sys.stderr)
+        return 2
+    show = not args.quiet
     try:
-        t, gyro, acc = read_sensors_csv(args.input)
+        t, gyro, acc = read_sensors_csv(args.input, progress=show)
     except ValueError as exc:
         print(f"stabplat estimate: error: {exc}", file=sys.stderr)
         return 2
@@ -158,16 +178,54 @@ def _estimate(args: argparse.Namespace) -> int:
     if args.initial_azimuth is not None:
         kw["initial_azimuth_deg"] = args.initial_azimuth
     try:
-        est = estimate_offline(t, gyro, acc, method=args.method, **kw)
+        est = _estimate_in_chunks(t, gyro, acc, args.method, kw, show)
     except EstimatorError as exc:
         print(f"stabplat estimate: error: {exc}", file=sys.stderr)
         return 2
+    bar = progress_bar(len(est), "write", show)
     try:
-        write_estimate_csv(args.output, est)
-    except OSError as exc:
+        write_estimate_csv(args.output, est, bar)
+    except (OSError, ValueError) as exc:
         print(f"stabplat estimate: error: cannot write {args.output}: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if bar is not None:
+            bar.close()
     return 0
+
+
+_ESTIMATE_CHUNK = 50_000  # samples per update call: a progress step of ~10 s at 5 kHz
+
+
+def _estimate_in_chunks(
+    t: Any, gyro: Any, acc: Any, method: str, kw: dict[str, Any], progress: bool
+) -> Any:
+    """:func:`estimator.estimate_offline` fed in chunks, so that a bar can follow it (the
+    streaming estimator gives the same estimate for any chunking, the first chunk filling a
+    filter block; tests/estimator/test_estimator_streaming.py). The same chunks with or
+    without the bar, so the output does not depend on the terminal."""
+    import numpy as np
+
+    from .api import make_estimator
+    from .core import Estimate
+    from .offline_io import progress_bar
+
+    steps = np.diff(t)  # the rate estimate_offline assumes: the median step
+    rate_hz = float(1.0 / np.median(steps)) if len(steps) and np.median(steps) > 0 else 100.0
+    est = make_estimator(method, rate_hz=rate_hz, **kw)
+    size = max(_ESTIMATE_CHUNK, est.block)
+    bar = progress_bar(len(t), f"estimate {method}", progress)
+    parts = []
+    try:
+        for start in range(0, len(t), size):
+            stop = min(len(t), start + size)
+            parts.append(est.update(t[start:stop], gyro[start:stop], acc[start:stop]))
+            if bar is not None:
+                bar.update(stop - start)
+    finally:
+        if bar is not None:
+            bar.close()
+    return Estimate.concatenate(parts)
 
 
 def _eval(args: argparse.Namespace) -> int:
@@ -464,6 +522,8 @@ def register(subparsers: Any) -> None:
                    help="latitude for the Earth rate (default: meta.json, else 0)")
     p.add_argument("--initial-azimuth", type=float, default=None, metavar="DEG",
                    help="azimuth at the first sample (default 0)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
     p.set_defaults(func=_estimate)
 
     e = subparsers.add_parser(

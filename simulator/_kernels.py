@@ -53,7 +53,6 @@ __all__ = [
     "S_TH",
     "S_THD",
     "euler_from_quat",
-    "format_fixed",
     "quat_from_euler",
     "quat_multiply",
     "quat_rotate",
@@ -565,45 +564,6 @@ def run_block(
         state[S_GLP + i] = g_lp[i]
     for j in range(6):
         state[S_ALP + j] = a_lp[j]
-
-
-@njit(cache=True)
-def format_fixed(
-    values: npt.NDArray[np.float64], decimals: npt.NDArray[np.int64]
-) -> npt.NDArray[np.uint8]:
-    """Format a (rows, cols) array as CSV text: fixed-point with `decimals[c]` digits after
-    the point, comma separated, '\\n' after each row. Returns the bytes as uint8.
-
-    Rounds half away from zero on the scaled value; '-0' never appears. Values must be finite
-    and below 1e15 after scaling (true for every column the simulator writes).
-    """
-    rows, cols = values.shape
-    out = np.empty(rows * cols * 26 + rows, dtype=np.uint8)
-    digits = np.empty(24, dtype=np.uint8)
-    pos = 0
-    for r in range(rows):
-        for c in range(cols):
-            d = decimals[c]
-            scaled = values[r, c] * 10.0 ** d
-            neg = scaled < 0.0
-            m = np.int64(math.floor(abs(scaled) + 0.5))
-            if neg and m != 0:
-                out[pos] = 45  # '-'
-                pos += 1
-            nd = 0
-            while m > 0 or nd <= d:
-                digits[nd] = 48 + m % 10
-                m //= 10
-                nd += 1
-            for i in range(nd - 1, -1, -1):
-                out[pos] = digits[i]
-                pos += 1
-                if i == d and d > 0:
-                    out[pos] = 46  # '.'
-                    pos += 1
-            out[pos] = 44 if c < cols - 1 else 10
-            pos += 1
-    return out[:pos]
 
 
 @njit(cache=True)

@@ -17,7 +17,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from simulator import _kernels as k
+from estimator.offline_io import progress_bar, write_csv
 from simulator.engine import EARTH_RATE_RAD_S, GRAVITY_M_S2, Block, Engine
 from simulator.errors import ScenarioError
 from simulator.scenarios import make_scenario
@@ -27,7 +27,6 @@ __all__ = ["FORMAT_VERSION", "SimRun", "simulate"]
 FloatArray = npt.NDArray[np.float64]
 FORMAT_VERSION = 1
 _BLOCK = 8192
-_CSV_CHUNK = 100_000
 _DEG = math.pi / 180.0
 
 # Decimals written per column (docs/formats.md): far below one ADC code of every sensor
@@ -110,16 +109,16 @@ class SimRun:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         n = len(self)
-        bar = _progress(2 * n, "write", progress)
+        bar = progress_bar(2 * n, "write", progress)
         try:
             if acc == "six":
                 cols, acc_data = SENSOR_COLUMNS_SIX, self.acc
             else:
                 cols, acc_data = SENSOR_COLUMNS_TRIAD, self.acc_center
             dec = [_T_DECIMALS] + [_GYRO_DECIMALS] * 3 + [_ACC_DECIMALS] * acc_data.shape[1]
-            _write_csv(out / "sensors.csv", cols, (self.t, self.gyro, acc_data), dec, bar)
+            write_csv(out / "sensors.csv", cols, (self.t, self.gyro, acc_data), dec, bar)
             dec = [_T_DECIMALS] + [_TRUTH_DECIMALS] * 10
-            _write_csv(
+            write_csv(
                 out / "truth.csv", TRUTH_COLUMNS,
                 (self.t, self.truth_q, self.truth_rate, self.truth_drift), dec, bar,
             )
@@ -131,33 +130,6 @@ class SimRun:
         meta["columns"] = {"sensors": cols, "truth": TRUTH_COLUMNS}
         (out / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         return out
-
-
-def _progress(total: int, desc: str, enabled: bool) -> Any:
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="row", unit_scale=True, mininterval=0.5)
-
-
-def _write_csv(
-    path: Path,
-    columns: list[str],
-    parts: tuple[FloatArray, ...],
-    decimals: list[int],
-    bar: Any,
-) -> None:
-    n = len(parts[0])
-    dec = np.asarray(decimals, dtype=np.int64)
-    with path.open("wb") as fh:
-        fh.write((",".join(columns) + "\n").encode())
-        for start in range(0, n, _CSV_CHUNK):
-            stop = min(n, start + _CSV_CHUNK)
-            chunk = np.column_stack([p[start:stop] for p in parts])
-            fh.write(k.format_fixed(np.ascontiguousarray(chunk), dec).tobytes())
-            if bar is not None:
-                bar.update(stop - start)
 
 
 def _meta(engine: Engine, scenario: str, duration_s: float, n: int) -> dict[str, Any]:
@@ -229,7 +201,7 @@ def simulate(
     acc = np.empty((n, 6))
     encoder = np.empty((n, 3))
     events = [(int(round(e.t_s * rate_hz)), e) for e in params.events(duration_s)]
-    bar = _progress(n, f"sim {scenario}", progress)
+    bar = progress_bar(n, f"sim {scenario}", progress)
     pos = 0
     try:
         while pos < n:
