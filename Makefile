@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test bench lint clean
+.PHONY: run test bench lint clean subscribe point
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,14 @@ run: $(VENV)/.installed-run
 
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest $(ARGS)
+
+# The examples in examples/, with the project's environment (ARGS as for the script):
+# `make subscribe` prints every gateway's attitude; `make point ARGS="--pitch 10"` points it.
+subscribe: $(VENV)/.installed-run
+	$(BIN)/python examples/subscribe_attitude.py $(ARGS)
+
+point: $(VENV)/.installed-run
+	$(BIN)/python examples/point_platform.py $(ARGS)
 
 bench: $(VENV)/.installed-test
 	$(BIN)/stabplat bench all

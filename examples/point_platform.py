@@ -1,9 +1,11 @@
 """Point the platform over REST and watch it track: arm, set a setpoint, print the error.
 
-    python examples/point_platform.py --pitch 10 --azimuth 30
-    python examples/point_platform.py --url http://127.0.0.1:8000 --token SECRET --roll 2
+    .venv/bin/python examples/point_platform.py --pitch 10 --azimuth 30
+    .venv/bin/python examples/point_platform.py --url http://127.0.0.1:8000 --token SECRET --roll 2
+    make point ARGS="--pitch 10 --azimuth 30"
 
-Standard library only. Angles in degrees; roll and pitch are held level in the reference frame
+Standard library only: the project's .venv/bin/python (as for the other examples) or any
+Python 3.11. Angles in degrees; roll and pitch are held level in the reference frame
 (lock), azimuth follows the base, unless --follow-all is given.
 """
 

@@ -1,12 +1,17 @@
 """Print the attitude of every stabplat gateway on the Zenoh network (``stabplat/*/attitude``).
 
-    python examples/subscribe_attitude.py                       # the gateway on this machine
-    python examples/subscribe_attitude.py --connect tcp/router:7447
-    python examples/subscribe_attitude.py --json --count 50     # raw JSON lines, then exit
+Run it with the project's environment (it needs eclipse-zenoh, which ``make run`` or
+``make test`` installs into .venv), from the repository's top directory:
+
+    .venv/bin/python examples/subscribe_attitude.py             # the gateway on this machine
+    .venv/bin/python examples/subscribe_attitude.py --connect tcp/router:7447
+    .venv/bin/python examples/subscribe_attitude.py --json --count 50   # JSON lines, then exit
+    make subscribe ARGS="--count 50"                             # the same, creating .venv
 
 A client-mode session: it connects to a gateway (which listens on tcp/127.0.0.1:7447 by
 default) or to a router, waits for it as long as needed, and uses a channel rather than a
-Python callback, so it exits cleanly. Only eclipse-zenoh is needed.
+Python callback, so it exits cleanly. Only eclipse-zenoh is needed (any Python environment
+with ``pip install eclipse-zenoh`` will do).
 """
 
 from __future__ import annotations
@@ -16,7 +21,14 @@ import json
 import sys
 import time
 
-import zenoh
+try:
+    import zenoh
+except ImportError:  # a Python without the project's packages, e.g. the system's `python`
+    sys.exit(
+        f"{sys.argv[0]}: eclipse-zenoh is not installed in this Python ({sys.executable}).\n"
+        "Run it with the project's environment: .venv/bin/python examples/subscribe_attitude.py"
+        "\n(`make run` or `make test` creates .venv; `make subscribe` does both)"
+    )
 
 
 def open_client(connect: list[str]) -> zenoh.Session:
