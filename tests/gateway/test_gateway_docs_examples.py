@@ -180,7 +180,8 @@ _ACTIONS: dict[str, tuple[list[str], Any]] = {
 
 def _check_mode(client: Any, board: Any, where: str, example: dict[str, Any]) -> None:
     action = example["action"]
-    assert action in _ACTIONS, f"{where}: unknown action {action!r}"
+    assert action in _ACTIONS, (
+        f"{where}: no check of what action {action!r} does: add it to _ACTIONS")
     before, reached = _ACTIONS[action]
     for step in before:
         assert client.post("/mode", json={"action": step}).status_code == 200
@@ -232,7 +233,7 @@ def test_every_request_example_in_the_docs_is_accepted_and_takes_effect(
         kinds = [kind for _, _, kind in examples]
         # the extraction found the requests the docs are known to show (more may be added)
         assert kinds.count("setpoint") >= 3 and kinds.count("config") >= 2, examples
-        assert {o["action"] for _, o, kind in examples if kind == "mode"} == set(_ACTIONS)
+        assert {o["action"] for _, o, kind in examples if kind == "mode"} >= set(_ACTIONS)
         wait_for(lambda: client.get("/health").json()["link_up"])
         for where, obj, kind in examples:
             if kind == "mode":
