@@ -274,7 +274,8 @@ class Pipeline:
         on_connect: Callable[[], None] | None = None,
     ) -> None:
         self.link = link
-        self.decoder = Decoder(unpack=unpack_telemetry)  # the jitted twin of the numpy unpacker
+        # the jitted twin of the numpy unpacker; board -> host types only (docs/protocol.md §5)
+        self.decoder = Decoder(unpack=unpack_telemetry, receiver="host")
         self.calibration = calibration
         self._calibrate = FrameCalibrator(calibration)
         self._estimator_factory = estimator_factory
@@ -290,6 +291,7 @@ class Pipeline:
         self._unwrapper = TickUnwrapper()
         self._generation = -1
         self._board_resets_seen = 0
+        self._last_uptime_ms: int | None = None  # of the latest STATUS, kept across reconnects
         self._pending_config: tuple[Calibration, Callable[[float], EstimatorLike]] | None = None
         self._config_lock = threading.Lock()
         self.update_samples = update_samples
@@ -364,7 +366,10 @@ class Pipeline:
                 for raw_listener in self.raw_listeners:
                     raw_listener.submit_raw(data, now)
                 try:
-                    self._process(self.decoder.feed(data), now)
+                    restarts = self.decoder.stats.sender_restarts
+                    messages = self.decoder.feed(data)
+                    restarts = self.decoder.stats.sender_restarts - restarts
+                    self._process(messages, now, restarts)
                 except Exception:  # never let a bad block stop the reader
                     self.counters.estimator_errors += 1
                     if _worth_logging(self.counters.estimator_errors):
@@ -383,12 +388,26 @@ class Pipeline:
         }
 
     def _on_reconnect(self) -> None:
-        # A new connection may be a rebooted board: its ticks start over, so does the map.
+        # The bytes in flight and the sequence history belong to the old connection
+        # (docs/protocol.md §4); the transit delay may differ. The tick unwrapper and the last
+        # STATUS uptime stay: they tell whether the board behind the new connection rebooted.
+        self.decoder.reset()
         self.clock.reset()
-        self._unwrapper.reset()
         self._block, self._block_samples = [], 0
         if self.link.up and self._on_connect is not None:
             self._on_connect()
+
+    def _board_restarted(self, why: str) -> None:
+        """The board rebooted: its ticks and sequence started over. Start the time base and
+        the estimator afresh (the old attitude and drift are stale), once, with one warning."""
+        self.counters.board_resets += 1
+        self._unwrapper.reset()
+        self._board_resets_seen = self._unwrapper.resets
+        self.clock.reset()
+        self._block, self._block_samples = [], 0
+        self.estimator = self._estimator_factory(self.sample_rate_hz)
+        self.counters.estimator_resets += 1
+        log.warning("board restarted (%s): board time starts over, estimator restarted", why)
 
     def _apply_pending_config(self) -> None:
         with self._config_lock:
@@ -399,7 +418,10 @@ class Pipeline:
             self.estimator = self._estimator_factory(self.sample_rate_hz)
             self.counters.estimator_resets += 1
 
-    def _process(self, messages: list[Any], arrival: float) -> None:
+    def _process(self, messages: list[Any], arrival: float, restarts: int = 0) -> None:
+        """Hand out one feed's messages. ``restarts``: sender restarts the decoder counted in
+        this feed (docs/protocol.md §4, rule 3): the STATUS whose uptime went back splits the
+        telemetry of the old boot from the new one's."""
         self._apply_pending_config()
         frames: list[Telemetry] = []
         for msg in messages:
@@ -409,6 +431,16 @@ class Pipeline:
                 if self._on_ack is not None:
                     self._on_ack(msg)
             elif isinstance(msg, Status):
+                last, self._last_uptime_ms = self._last_uptime_ms, msg.uptime_ms
+                if restarts and last is not None and msg.uptime_ms < last:
+                    restarts -= 1
+                    if frames:
+                        self._process_telemetry(frames, arrival)
+                        frames = []
+                    self._board_restarted(
+                        f"STATUS uptime went back from {last / 1e3:.3f} s to "
+                        f"{msg.uptime_ms / 1e3:.3f} s"
+                    )
                 self.board.status = msg
                 self.counters.statuses += 1
                 if msg.sample_rate_hz > 0 and msg.sample_rate_hz != self.sample_rate_hz:
@@ -433,9 +465,13 @@ class Pipeline:
             samples.flags.writeable = False  # as decoded: one signature for the kernels
         ticks = self._unwrapper.unwrap(samples["ticks"])
         if self._unwrapper.resets != self._board_resets_seen:
-            self._board_resets_seen = self._unwrapper.resets
-            self.counters.board_resets += 1
-            self.clock.reset()
+            # Ticks went back without a STATUS saying so (it was lost): a reboot all the same.
+            self._last_uptime_ms = None  # so the next STATUS does not count it again
+            self._board_restarted("its ticks went back")
+            ticks = self._unwrapper.unwrap(samples["ticks"])
+            if self._unwrapper.resets != self._board_resets_seen:  # both boots in one read
+                self._board_resets_seen = self._unwrapper.resets
+                return  # 2 ms of samples straddling the reboot: not worth a wrong time base
         t_board = ticks / raw.BOARD_TICK_HZ
         # Only the newest frame of a read bounds the transit delay; older ones were waiting.
         clock = self.clock.observe(float(t_board[-1]), arrival)

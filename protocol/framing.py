@@ -30,6 +30,7 @@ from protocol.wire import (
     PAYLOAD_SIZE,
     PROTOCOL_VERSION,
     SAMPLE_WIRE_SIZE,
+    STATUS_UPTIME_OFFSET,
     SYNC,
     encode_payload,
     encode_telemetry_frames,
@@ -42,6 +43,18 @@ _HEADER = struct.Struct("<BBHH")  # after the sync: version, type, seq, length
 _CRC = struct.Struct("<H")
 _SYNC0 = SYNC[0]
 _TELEMETRY = int(MsgType.TELEMETRY)
+_STATUS = int(MsgType.STATUS)
+_STATUS_SIZE = PAYLOAD_SIZE[MsgType.STATUS]
+unpack_uptime = struct.Struct("<I").unpack_from
+# The reorder window of docs/protocol.md §4: bit k set = seq (newest - k) received or accounted.
+_WINDOW = 32
+_WINDOW_FULL = (1 << _WINDOW) - 1
+_WINDOW_TOP = 1 << (_WINDOW - 1)
+_RECEIVER_TYPES: dict[str, frozenset[int]] = {
+    "any": frozenset(int(t) for t in MsgType),
+    "host": frozenset(int(t) for t in MsgType if t < 0x80),
+    "board": frozenset(int(t) for t in MsgType if t >= 0x80),
+}
 # Telemetry objects are made 500 times a second per link and 400x that in replay; filling the
 # slots directly skips the frozen dataclass __init__ (~0.5 us, a tenth of the per-frame cost).
 # The object is the same as Telemetry(samples, seq) would make.
@@ -109,13 +122,19 @@ class Encoder:
 
 @dataclass(slots=True)
 class DecoderStats:
-    """Counters of a Decoder, since it was made (or reset).
+    """Counters of a Decoder since it was made; docs/protocol.md §5.1 defines each exactly.
 
-    bytes_received: all bytes fed. frames_ok: messages returned. crc_errors: candidate frames
-    whose CRC failed. bytes_skipped: bytes that were not part of any frame with a good CRC.
-    frames_lost: frames missing from the sequence numbers (gaps, 16-bit wrap handled).
+    bytes_received: every byte fed. frames_ok: frames with a good CRC decoded into a message
+    (the messages returned, `Rejected` excepted). crc_errors: complete candidate frames whose
+    CRC failed. bytes_skipped: bytes that left the buffer without being part of a frame with a
+    good CRC (before a sync, the 0xA5 of a false start, what flush() and reset() discard).
     oversize: headers whose length exceeded the maximum. unknown_type, bad_payload,
-    bad_version: frames with a good CRC that could not be decoded.
+    bad_version: frames with a good CRC that could not be decoded (each counted once, by the
+    first check that fails: version, then type, then payload).
+    Sequence accounting (§4): frames_lost: numbers that left the reorder window unreceived;
+    frames_duplicate: a number received twice; frames_reordered: a number received late but
+    within the window; seq_resyncs: a number that jumped back beyond the window (history
+    restarted, nothing counted lost); sender_restarts: a STATUS whose uptime_ms went back.
     """
 
     bytes_received: int = 0
@@ -127,6 +146,10 @@ class DecoderStats:
     unknown_type: int = 0
     bad_payload: int = 0
     bad_version: int = 0
+    frames_duplicate: int = 0
+    frames_reordered: int = 0
+    seq_resyncs: int = 0
+    sender_restarts: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -143,13 +166,28 @@ class Decoder:
     (the board side) frames with a good CRC that cannot be decoded come back as `Rejected`, so
     each command can be NACKed; otherwise they are only counted.
 
+    `receiver` is the end this decoder sits at: "host" decodes only board -> host types,
+    "board" only host -> board types (a known type travelling the wrong way counts as
+    `unknown_type`, docs/protocol.md §6); "any" (the default, for tools) decodes both.
+
     `unpack` turns runs of telemetry payloads into samples; by default `wire.unpack_telemetry`
     (numpy). A host that decodes 500 frames a second may pass a compiled equivalent with the
     same signature and results (the gateway does: `gateway/_kernels.py`); framing, CRC and
     sequence checks stay here either way.
     """
 
-    __slots__ = ("_buf", "_last_seq", "_max_payload", "_report_rejected", "_unpack", "stats")
+    __slots__ = (
+        "_buf",
+        "_floor",
+        "_last_uptime",
+        "_max_payload",
+        "_next_seq",
+        "_report_rejected",
+        "_types",
+        "_unpack",
+        "_window",
+        "stats",
+    )
 
     def __init__(
         self,
@@ -157,14 +195,21 @@ class Decoder:
         report_rejected: bool = False,
         max_payload: int = MAX_PAYLOAD,
         unpack: TelemetryUnpacker = unpack_telemetry,
+        receiver: str = "any",
     ) -> None:
         if not 0 < max_payload <= MAX_PAYLOAD:
             raise ValueError(f"max_payload must be in 1..{MAX_PAYLOAD}")
+        if receiver not in _RECEIVER_TYPES:
+            raise ValueError(f"receiver must be one of {sorted(_RECEIVER_TYPES)}")
         self._unpack = unpack
         self._buf = b""
-        self._last_seq: int | None = None
+        self._floor = 0  # bytes at the buffer's head already counted in a good frame (0 or 1)
+        self._next_seq = -1  # the seq that continues the sequence; -1: no history
+        self._window = _WINDOW_FULL
+        self._last_uptime: int | None = None
         self._report_rejected = report_rejected
         self._max_payload = max_payload
+        self._types = _RECEIVER_TYPES[receiver]
         self.stats = DecoderStats()
 
     @property
@@ -173,10 +218,15 @@ class Decoder:
         return len(self._buf)
 
     def reset(self) -> None:
-        """Forget buffered bytes and the sequence history (after a reconnect); keep counters."""
-        self.stats.bytes_skipped += len(self._buf)
+        """The link was reopened: discard the buffered bytes (counted in bytes_skipped) and
+        the sequence history (numbers still missing in the window count as lost). Counters
+        and the last STATUS uptime stay, so a board that restarted while the link was down
+        is still recognised (docs/protocol.md §4)."""
+        self.stats.bytes_skipped += len(self._buf) - self._floor
         self._buf = b""
-        self._last_seq = None
+        self._floor = 0
+        self._close_window()
+        self._next_seq = -1
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Message]:
         """Add received bytes; return every message they complete, in wire order."""
@@ -186,12 +236,65 @@ class Decoder:
 
     def flush(self) -> list[Message]:
         """End of stream: give up on the incomplete frame at the head of the buffer and
-        decode any complete frames behind it. The buffer is empty afterwards."""
+        decode any complete frames behind it; then count the numbers still missing from the
+        reorder window as lost. The buffer is empty afterwards."""
         out: list[Message] = []
         while self._buf:
-            self.stats.bytes_skipped += 1
+            if self._floor:
+                self._floor -= 1
+            else:
+                self.stats.bytes_skipped += 1
             out += self._consume(self._buf[1:])
+        self._close_window()
         return out
+
+    # --- sequence accounting (docs/protocol.md §4) ---------------------------------------------
+
+    def _close_window(self) -> None:
+        """Count the numbers the window still misses as lost, and mark them accounted."""
+        self.stats.frames_lost += _WINDOW - self._window.bit_count()
+        self._window = _WINDOW_FULL
+
+    def _sequence(self, seq: int, uptime: int | None) -> None:
+        """§4 for one frame with a good CRC that is not simply the next number (or that is a
+        STATUS, whose uptime_ms is `uptime`; None for other frames)."""
+        stats = self.stats
+        expected = self._next_seq
+        if expected >= 0:
+            behind = (expected - 1 - seq) & 0xFFFF  # 0: the newest number again
+            if behind < _WINDOW:
+                bit = 1 << behind
+                if self._window & bit:
+                    stats.frames_duplicate += 1
+                else:
+                    stats.frames_reordered += 1
+                    self._window |= bit
+                return  # late frames never move the window nor carry a restart
+        if uptime is not None:
+            last, self._last_uptime = self._last_uptime, uptime
+            if last is not None and uptime < last:  # the sender restarted
+                stats.sender_restarts += 1
+                expected = -1
+        if expected < 0:  # no history: this frame starts it
+            self._close_window()
+        else:
+            ahead = (seq - expected + 1) & 0xFFFF
+            if ahead < 0x8000:  # forward: numbers leaving the window unreceived are lost
+                if ahead >= _WINDOW:
+                    stats.frames_lost += _WINDOW - self._window.bit_count() + ahead - _WINDOW
+                    self._window = 1
+                else:
+                    gone = self._window >> (_WINDOW - ahead)
+                    stats.frames_lost += ahead - gone.bit_count()
+                    self._window = ((self._window << ahead) | 1) & _WINDOW_FULL
+                self._next_seq = (seq + 1) & 0xFFFF
+                return
+            stats.seq_resyncs += 1  # far behind: not a reorder; the history starts again
+            self._close_window()
+        self._window = _WINDOW_FULL
+        self._next_seq = (seq + 1) & 0xFFFF
+
+    # --- framing (docs/protocol.md §5) ------------------------------------------------------------
 
     def _consume(self, buf: bytes) -> list[Message]:
         out: list[Message | None] = []
@@ -203,7 +306,10 @@ class Decoder:
         unpack_crc = _CRC.unpack_from
         crc_hqx = binascii.crc_hqx
         max_payload = self._max_payload
-        last_seq = self._last_seq
+        types = self._types
+        floor = self._floor  # buf[:floor] is the last byte of a good frame: never "skipped"
+        expected = self._next_seq
+        window = self._window
         size = len(buf)
         pos = 0
         skipped = crc_errors = oversize = lost = 0
@@ -214,17 +320,19 @@ class Decoder:
             if start < 0:
                 # Keep a trailing first sync byte: it may start a frame.
                 keep = size - 1 if size > pos and buf[-1] == _SYNC0 else size
-                skipped += keep - pos
+                if keep > pos:
+                    skipped += keep - pos - (pos < floor)
                 pos = keep
                 break
-            skipped += start - pos
+            if start > pos:
+                skipped += start - pos - (pos < floor)
             pos = start
             if size - start < HEADER_SIZE:
                 break
             version, msg_type, seq, length = unpack_header(buf, start + 2)
             if length > max_payload:
                 oversize += 1
-                skipped += 1
+                skipped += start >= floor
                 pos = start + 1
                 continue
             end = start + HEADER_SIZE + length + CRC_SIZE
@@ -233,17 +341,35 @@ class Decoder:
             body_end = end - CRC_SIZE
             if crc_hqx(view[start + 2 : body_end], CRC_INIT) != unpack_crc(buf, body_end)[0]:
                 crc_errors += 1
-                skipped += 1
+                skipped += start >= floor
                 pos = start + 1  # rescan from the byte after the false start
                 continue
             # A frame with a good CRC: it counts in the sequence whatever its contents.
-            if last_seq is not None:
-                lost += (seq - last_seq - 1) & 0xFFFF
-            last_seq = seq
-            pos = end
+            if seq == expected and msg_type != _STATUS:
+                if window < _WINDOW_TOP:  # the number leaving the window never came
+                    lost += 1
+                window = ((window << 1) | 1) & _WINDOW_FULL
+                expected = (seq + 1) & 0xFFFF
+            else:
+                uptime = None
+                if msg_type == _STATUS and length == _STATUS_SIZE and version == PROTOCOL_VERSION:
+                    uptime = unpack_uptime(buf, start + HEADER_SIZE + STATUS_UPTIME_OFFSET)[0]
+                self._next_seq, self._window = expected, window
+                self._sequence(seq, uptime)
+                expected, window = self._next_seq, self._window
+            # §5 rule 4: a frame that lost its last byte takes the next frame's 0xA5 as its
+            # own; so when the last byte is 0xA5 the search resumes on it (counted once).
+            if buf[end - 1] == _SYNC0:
+                pos, floor = end - 1, end
+            else:
+                pos = end
             payload_start = start + HEADER_SIZE
             if version != PROTOCOL_VERSION:
                 rejected.append((len(out), msg_type, seq, NackReason.BAD_VERSION))
+                out.append(None)
+                continue
+            if msg_type not in types:
+                rejected.append((len(out), msg_type, seq, NackReason.UNKNOWN_TYPE))
                 out.append(None)
                 continue
             if msg_type == _TELEMETRY:
@@ -254,23 +380,19 @@ class Decoder:
                     rejected.append((len(out), msg_type, seq, NackReason.BAD_LENGTH))
                 out.append(None)
                 continue
-            decode = PAYLOAD_DECODERS.get(msg_type)
-            if decode is None:
-                rejected.append((len(out), msg_type, seq, NackReason.UNKNOWN_TYPE))
-                out.append(None)
-                continue
             if length != PAYLOAD_SIZE[msg_type]:  # type: ignore[index]
                 rejected.append((len(out), msg_type, seq, NackReason.BAD_LENGTH))
                 out.append(None)
                 continue
             try:
-                out.append(decode(buf[payload_start:body_end], seq))
-            except (ValueError, TypeError, struct.error):  # an undefined enum value
+                out.append(PAYLOAD_DECODERS[msg_type](buf[payload_start:body_end], seq))
+            except (ValueError, TypeError, struct.error):  # an undefined value
                 rejected.append((len(out), msg_type, seq, NackReason.BAD_VALUE))
                 out.append(None)
 
         self._buf = buf[pos:]
-        self._last_seq = last_seq
+        self._floor = max(0, floor - pos)
+        self._next_seq, self._window = expected, window
         if telemetry:
             self._fill_telemetry(buf, telemetry, out)
         stats.bytes_skipped += skipped

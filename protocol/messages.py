@@ -19,11 +19,13 @@ from protocol.params import Param
 
 __all__ = [
     "DRIFT_LIMIT_RAD_S",
+    "PROTOCOL_REVISION",
     "SAMPLE_DTYPE",
     "STATUS_BATCH_MASK",
     "STATUS_MODE_MASK",
     "STATUS_MODE_SHIFT",
     "STATUS_SAMPLE_MASK",
+    "UPTIME_MAX_MS",
     "Ack",
     "AckResult",
     "AxisSetpoint",
@@ -50,6 +52,10 @@ __all__ = [
     "make_samples",
     "sample_mode",
 ]
+
+
+PROTOCOL_REVISION = 2  # docs/protocol.md's revision; reported in Status.protocol_revision
+UPTIME_MAX_MS = 0xFFFFFFFF  # Status.uptime_ms saturates here (49.7 days)
 
 
 class MsgType(IntEnum):
@@ -179,7 +185,10 @@ class Status:
 
     supply_v: V (1 mV resolution); temperature_c: °C (0.01 °C); firmware_version:
     (major, minor, patch); heartbeat_age_ms: ms since the last heartbeat, 0xFFFF = none yet
-    or longer; ticks: board tick when the status was taken; loop_overruns: since boot.
+    or longer; ticks: board tick when the status was taken; loop_overruns: since boot;
+    uptime_ms: ms since the board's reset, saturating at 0xFFFFFFFF (a value lower than the
+    previous STATUS's means the board restarted, docs/protocol.md §4); protocol_revision: the
+    revision of docs/protocol.md the board implements.
     """
 
     mode: BoardMode
@@ -193,6 +202,8 @@ class Status:
     batch_size: int
     heartbeat_age_ms: int = 0xFFFF
     ticks: int = 0
+    uptime_ms: int = 0
+    protocol_revision: int = PROTOCOL_REVISION
     seq: int = 0
 
 

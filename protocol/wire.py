@@ -45,6 +45,7 @@ from protocol.params import Param
 
 __all__ = [
     "BATCH_HEADER_SIZE",
+    "BOARD_MAX_PAYLOAD",
     "CRC_CHECK_VALUE",
     "CRC_INIT",
     "CRC_SIZE",
@@ -55,6 +56,7 @@ __all__ = [
     "PAYLOAD_SIZE",
     "PROTOCOL_VERSION",
     "SAMPLE_WIRE_SIZE",
+    "STATUS_UPTIME_OFFSET",
     "SYNC",
     "crc16",
     "decode_payload",
@@ -73,6 +75,7 @@ HEADER_SIZE = HEADER.size  # 8
 CRC_SIZE = 2
 MAX_PAYLOAD = 1024
 MAX_FRAME = HEADER_SIZE + MAX_PAYLOAD + CRC_SIZE  # 1034
+BOARD_MAX_PAYLOAD = 32  # the board's receive limit (docs/protocol.md §5): longest command
 
 # CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, xorout 0, over the bytes from
 # the version byte to the end of the payload; sent little-endian after the payload.
@@ -239,7 +242,8 @@ def _sample_index(batch: int) -> npt.NDArray[np.uint32]:
 
 
 # --- Fixed-size payloads ----------------------------------------------------------------------
-_STATUS = struct.Struct("<IIIHhHHBBBBBB")
+_STATUS = struct.Struct("<IIIHhHHBBBBBBIBB")
+STATUS_UPTIME_OFFSET = 26  # u32 uptime_ms in the STATUS payload (the decoder's restart check)
 _ACK = struct.Struct("<HBBB")
 _PARAM_VALUE = struct.Struct("<Hf")  # ParamReport and SetParam
 _SETPOINT = struct.Struct("<BBHiii")
@@ -253,7 +257,7 @@ NANO = 1e9  # drift: 1 nrad/s
 _ARMED_BIT = 0x01
 
 PAYLOAD_SIZE: dict[MsgType, int] = {
-    MsgType.STATUS: _STATUS.size,  # 26
+    MsgType.STATUS: _STATUS.size,  # 32
     MsgType.ACK: _ACK.size,  # 5
     MsgType.PARAM_REPORT: _PARAM_VALUE.size,  # 6
     MsgType.SETPOINT: _SETPOINT.size,  # 16
@@ -303,12 +307,15 @@ def _encode_status(m: Status) -> bytes:
         major,
         minor,
         patch,
+        m.uptime_ms,
+        m.protocol_revision,
+        0,  # reserved
     )
 
 
 def _decode_status(p: bytes, seq: int) -> Status:
     (ticks, faults, overruns, supply_mv, temp_cc, rate, hb_age,
-     mode, flags, batch, major, minor, patch) = _STATUS.unpack(p)  # fmt: skip
+     mode, flags, batch, major, minor, patch, uptime, revision, _) = _STATUS.unpack(p)  # fmt: skip
     return Status(
         mode=BoardMode(mode),
         faults=Fault(faults),
@@ -321,6 +328,8 @@ def _decode_status(p: bytes, seq: int) -> Status:
         batch_size=batch,
         heartbeat_age_ms=hb_age,
         ticks=ticks,
+        uptime_ms=uptime,
+        protocol_revision=revision,
         seq=seq,
     )
 

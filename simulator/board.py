@@ -48,6 +48,8 @@ from protocol import (
     Telemetry,
     raw,
 )
+from protocol.messages import UPTIME_MAX_MS
+from protocol.wire import BOARD_MAX_PAYLOAD
 from simulator import _kernels as k
 from simulator.engine import Block, Engine
 from simulator.errors import ScenarioError
@@ -154,7 +156,9 @@ class Board:
         self.engine = Engine(self._params, seed, raw.BOARD_TICK_HZ / period)
         self.seed = seed
         self.batch = int(batch)
-        self.decoder = Decoder(report_rejected=True)
+        self.decoder = Decoder(
+            report_rejected=True, max_payload=BOARD_MAX_PAYLOAD, receiver="board"
+        )
         self.encoder = Encoder()
         self.faults = Fault.NONE
         self.status_rate_hz = int(self._params.servo.status_rate_hz)
@@ -478,6 +482,7 @@ class Board:
             batch_size=self.batch,
             heartbeat_age_ms=age,
             ticks=self.ticks,
+            uptime_ms=min(UPTIME_MAX_MS, int(self.time_s * 1e3)),  # docs/protocol.md §7.2
         )
 
     def _batch_bits(self) -> int:

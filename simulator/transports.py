@@ -23,6 +23,7 @@ import threading
 import time
 import tty
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from types import TracebackType
 from typing import Self
 
@@ -38,14 +39,27 @@ _MAX_CATCH_UP_S = 0.5  # after a stall, skip rather than burst more than this
 
 
 class _Paced:
-    """Steps a board to the wall clock: each `tick()` returns the bytes of the samples due."""
+    """Steps a board to the wall clock: each `tick()` returns the bytes of the samples due.
 
-    def __init__(self, board: Board) -> None:
+    The board numbers its frames as it encodes them; `emit` (when given) puts them on the line
+    while the lock is still held, so frames leave in the order of their sequence numbers even
+    when a host write (whose Ack takes the next number) races the pacing thread
+    (docs/protocol.md §4: one counter, assigned at send, under one lock).
+    """
+
+    def __init__(self, board: Board, emit: Callable[[bytes], None] | None = None) -> None:
         self.board = board
         self.lock = threading.Lock()
+        self._emit = emit
         self._t0 = time.monotonic()
         self._done = 0
         self._rate = board.rate_hz
+
+    def _out(self, data: bytes) -> bytes:
+        if self._emit is not None:
+            self._emit(data)
+            return b""
+        return data
 
     def tick(self) -> bytes:
         with self.lock:
@@ -57,9 +71,14 @@ class _Paced:
                 self._done += due - limit
                 due = limit
             if due <= 0:
-                return self.board.take_output()
+                return self._out(self.board.take_output())
             self._done += due
-            return self.board.step(due)
+            return self._out(self.board.step(due))
+
+    def step(self, n_samples: int) -> bytes:
+        """Advance the board by n_samples now (the on-demand link), under the same lock."""
+        with self.lock:
+            return self._out(self.board.step(n_samples))
 
     def next_wake(self) -> float:
         """time.monotonic() at which the next telemetry frame is complete (at most
@@ -71,7 +90,7 @@ class _Paced:
     def receive(self, data: bytes) -> bytes:
         with self.lock:
             self.board.receive(data)
-            return self.board.take_output()
+            return self._out(self.board.take_output())
 
 
 class _Context(ABC):
@@ -106,7 +125,7 @@ class InProcessLink(_Context):
         self._buf = bytearray()
         self._cond = threading.Condition()
         self._closed = False
-        self._paced = _Paced(board)
+        self._paced = _Paced(board, emit=self._push)
         self.bytes_dropped = 0
         self._thread: threading.Thread | None = None
         if realtime:
@@ -130,17 +149,15 @@ class InProcessLink(_Context):
 
     def _run(self) -> None:
         while not self._closed:
-            self._push(self._paced.tick())
+            self._paced.tick()  # pushed under the pacer's lock, in seq order
             time.sleep(max(0.0, self._paced.next_wake() - time.monotonic()))
 
     def read(self, max_bytes: int, timeout: float) -> bytes:
         """Up to max_bytes of board output; waits up to timeout s for the first byte."""
         if self._closed:
             raise LinkClosedError("InProcessLink is closed")
-        if not self.realtime:
-            with self._paced.lock:
-                if not self._buf:
-                    self._push(self.board.step(self.chunk_samples))
+        if not self.realtime and not self._buf:
+            self._paced.step(self.chunk_samples)
         deadline = time.monotonic() + max(0.0, timeout)
         with self._cond:
             while not self._buf and not self._closed:
@@ -156,7 +173,7 @@ class InProcessLink(_Context):
         """Host->board bytes; the acks they cause are readable at once."""
         if self._closed:
             raise LinkClosedError("InProcessLink is closed")
-        self._push(self._paced.receive(bytes(data)))
+        self._paced.receive(bytes(data))  # the acks are pushed under the pacer's lock
 
     def close(self) -> None:
         self._closed = True

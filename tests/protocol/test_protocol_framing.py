@@ -174,6 +174,8 @@ def test_sequence_gaps_count_lost_frames_across_the_wrap() -> None:
     kept = [f for i, f in enumerate(frames) if i not in (1, 3, 4)]
     messages = decoder.feed(b"".join(kept))
     assert [m.seq for m in messages] == [65533, 65535, 2, 3, 4]
+    assert decoder.stats.frames_lost == 0  # still inside the reorder window (§4)
+    assert decoder.flush() == []
     assert decoder.stats.frames_lost == 3
 
 
@@ -230,7 +232,8 @@ BAD = "bad_payload"
         (frame(MsgType.MODE_COMMAND, b"\x09"), NackReason.BAD_VALUE, BAD),
         (frame(MsgType.SETPOINT, b"\x07" + b"\x00" * 15), NackReason.BAD_VALUE, BAD),
         (frame(MsgType.SETPOINT, b"\x00\x08" + b"\x00" * 14), NackReason.BAD_VALUE, BAD),
-        (frame(MsgType.STATUS, bytes(20) + b"\x09" + bytes(5)), NackReason.BAD_VALUE, BAD),
+        (frame(MsgType.STATUS, bytes(20) + b"\x09" + bytes(11)), NackReason.BAD_VALUE, BAD),
+        (frame(MsgType.STATUS, bytes(26)), NackReason.BAD_LENGTH, BAD),
         (frame(MsgType.HEARTBEAT, b"\x00" * 4, version=2), NackReason.BAD_VERSION, "bad_version"),
     ],
 )
@@ -290,7 +293,7 @@ def test_link_budget_matches_the_spec() -> None:
     assert default.frame_bytes == 278 and default.bytes_per_sample == pytest.approx(27.8)
     assert default.frames_per_s == 500
     assert default.telemetry_load == pytest.approx(0.695)
-    assert default.load == pytest.approx(140_260 / 200_000)
+    assert default.load == pytest.approx(140_320 / 200_000)
     assert link_budget(batch=1).load > 1.0  # the naive one-sample frame does not fit
     assert link_budget(baud=1_875_000).load < 0.8  # nor does the F2812's nearest SCI rate hurt
     assert len(encode_frame(telemetry(32), 0)) == link_budget(batch=32).frame_bytes == 850

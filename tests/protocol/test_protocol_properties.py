@@ -167,13 +167,21 @@ def test_only_touched_frames_are_lost(
     specs: list[tuple[int, int]], damages: list[int], cuts: list[int]
 ) -> None:
     frames, expected = frames_of(messages_of(specs))
-    stream = []
-    kept = []
-    for frame, msg, spec in zip(frames, expected, damages, strict=False):
-        changed = damage(frame, spec)
-        if changed == frame:  # untouched, or a length field rewritten with its own value
-            kept.append(msg)
-        stream.append(changed)
+    stream = [damage(frame, spec) for frame, spec in zip(frames, damages, strict=False)]
+    whole = [changed == frame for frame, changed in zip(frames, stream, strict=False)]
+    # Lost only its last byte, a 0xA5: the next frame's first sync byte completes it and §5
+    # rule 4 hands that byte back, so both come out.
+    rescued = [
+        changed == frame[:-1] and frame[-1] == 0xA5 and b"".join(stream[i + 1 :])[:1] == b"\xa5"
+        for i, (frame, changed) in enumerate(zip(frames, stream, strict=False))
+    ]
+    kept = [m for m, w, r in zip(expected, whole, rescued, strict=False) if w or r]
+    good_bytes = 0  # bytes of frames with a good CRC, a shared 0xA5 counted once
+    for i, frame in enumerate(frames[: len(stream)]):
+        if whole[i]:
+            good_bytes += len(frame)
+        elif rescued[i]:
+            good_bytes += len(frame) - (i + 1 < len(stream) and (whole[i + 1] or rescued[i + 1]))
     data = b"".join(stream)
     decoder = Decoder()
     got = feed_all(decoder, chunked(data, cuts))
@@ -183,7 +191,7 @@ def test_only_touched_frames_are_lost(
     # Lost frames are counted from seq gaps between the frames that did arrive.
     seqs = [m.seq for m in kept]
     assert s.frames_lost == (seqs[-1] - seqs[0] + 1 - len(seqs) if seqs else 0)
-    assert s.bytes_skipped == len(data) - sum(len(frames[m.seq]) for m in kept)
+    assert s.bytes_skipped == len(data) - good_bytes
 
 
 @stable(150)
