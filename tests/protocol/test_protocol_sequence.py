@@ -129,9 +129,7 @@ def test_the_truncated_by_0xa5_stream_yields_all_four_frames() -> None:
 
 
 def test_a_frame_ending_in_0xa5_then_garbage_counts_that_byte_once() -> None:
-    frame = next(
-        f for f in (encode_frame(Heartbeat(i), 0) for i in range(2000)) if f[-1] == 0xA5
-    )
+    frame = next(f for f in (encode_frame(Heartbeat(i), 0) for i in range(2000)) if f[-1] == 0xA5)
     seqs, decoder = decode(frame + b"\x01\x02" + encode_frame(Heartbeat(0), 1))
     assert seqs == [0, 1]
     assert decoder.stats.bytes_skipped == 2
