@@ -18,7 +18,16 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol.errors import EncodeError
-from protocol.messages import Message, MsgType, NackReason, Rejected, Telemetry
+from protocol.messages import (
+    STATUS_MODE_MASK,
+    STATUS_MODE_SHIFT,
+    BoardMode,
+    Message,
+    MsgType,
+    NackReason,
+    Rejected,
+    Telemetry,
+)
 from protocol.raw import DEFAULT_BATCH
 from protocol.wire import (
     BATCH_HEADER_SIZE,
@@ -44,6 +53,8 @@ _CRC = struct.Struct("<H")
 _SYNC0 = SYNC[0]
 _TELEMETRY = int(MsgType.TELEMETRY)
 _STATUS = int(MsgType.STATUS)
+_MODE_BITS = STATUS_MODE_MASK  # in the low byte of batch_status
+_MAX_MODE_BITS = int(max(BoardMode)) << STATUS_MODE_SHIFT
 _STATUS_SIZE = PAYLOAD_SIZE[MsgType.STATUS]
 unpack_uptime = struct.Struct("<I").unpack_from
 # The reorder window of docs/protocol.md §4: bit k set = seq (newest - k) received or accounted.
@@ -374,10 +385,16 @@ class Decoder:
                 continue
             if msg_type == _TELEMETRY:
                 samples = length - BATCH_HEADER_SIZE
-                if samples > 0 and samples % SAMPLE_WIRE_SIZE == 0:
-                    telemetry.append((len(out), seq, payload_start, samples // SAMPLE_WIRE_SIZE))
-                else:
+                if samples <= 0 or samples % SAMPLE_WIRE_SIZE:
                     rejected.append((len(out), msg_type, seq, NackReason.BAD_LENGTH))
+                elif buf[payload_start + 6] & _MODE_BITS > _MAX_MODE_BITS or (
+                    buf[payload_start + 4] == 0
+                    and buf[payload_start + 5] == 0
+                    and samples > SAMPLE_WIRE_SIZE
+                ):  # an undefined mode (6, 7), or a period of 0 for more than one sample
+                    rejected.append((len(out), msg_type, seq, NackReason.BAD_VALUE))
+                else:
+                    telemetry.append((len(out), seq, payload_start, samples // SAMPLE_WIRE_SIZE))
                 out.append(None)
                 continue
             if length != PAYLOAD_SIZE[msg_type]:  # type: ignore[index]

@@ -19,11 +19,13 @@ from protocol.params import Param
 
 __all__ = [
     "DRIFT_LIMIT_RAD_S",
+    "FAULT_DEFINED_MASK",
     "PROTOCOL_REVISION",
     "SAMPLE_DTYPE",
     "STATUS_BATCH_MASK",
     "STATUS_MODE_MASK",
     "STATUS_MODE_SHIFT",
+    "STATUS_RESERVED_MASK",
     "STATUS_SAMPLE_MASK",
     "UPTIME_MAX_MS",
     "Ack",
@@ -123,7 +125,9 @@ class SampleStatus(IntFlag):
 
 
 STATUS_SAMPLE_MASK = 0x000F  # bits that may differ between the samples of one frame
-STATUS_BATCH_MASK = 0xFFF0  # bits carried once per frame
+STATUS_BATCH_MASK = 0x0FF0  # bits carried once per frame (12..15 are reserved: sent 0, ignored)
+STATUS_RESERVED_MASK = 0xF000
+FAULT_DEFINED_MASK = 0x07FF  # Fault bits 0..10; 11..31 are reserved (sent 0, ignored)
 STATUS_MODE_SHIFT = 4
 STATUS_MODE_MASK = 0x0070
 

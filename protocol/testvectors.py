@@ -12,6 +12,7 @@ files from the installed package, and regenerates them:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -50,7 +51,7 @@ from protocol.messages import (
     make_samples,
 )
 from protocol.params import Param
-from protocol.wire import crc16, message_type
+from protocol.wire import CRC_SIZE, HEADER_SIZE, crc16, message_type, payload_fields
 
 __all__ = [
     "MESSAGE_CLASSES",
@@ -201,21 +202,18 @@ def _telemetry_level() -> Telemetry:
 
 
 def _telemetry_edges() -> Telemetry:
-    """Ticks wrapping inside the batch, codes at both rails, extreme motor commands."""
+    """Ticks wrapping inside the batch, codes at both rails, extreme motor commands; the
+    per-sample status bits 0-2 are what §7.1 defines for these codes."""
     n = 4
     samples = make_samples(n)
-    samples["ticks"] = [(0xFFFFFF00 + 100 * k) & 0xFFFFFFFF for k in range(n)]
+    samples["ticks"] = [(0xFFFFFF00 + 200 * k) & 0xFFFFFFFF for k in range(n)]
     samples["gyro"] = [[0, 4095, 0x0ABC], [4095, 0, 0x0123], [1, 4094, 2048], [0xFFF, 0xFFF, 0xFFF]]
     samples["acc"] = [[k * 500, 4095 - k * 500, 0, 4095, 0x0555, 0x0AAA] for k in range(n)]
     samples["encoder"] = [[0, 65535, 0xA55A], [1, 0x5AA5, 32768], [65535, 0, 0], [2, 3, 4]]
-    samples["motor"] = [[32767, -32767, 0], [-32768, 1, -1], [0, 0, 0], [100, -100, 32767]]
+    samples["motor"] = [[32767, -32767, 0], [-32767, 1, -1], [0, 0, 0], [100, -100, 32767]]
     batch = (int(BoardMode.RATE) << 4) | SampleStatus.ARMED | SampleStatus.FAULT
-    samples["status"] = [
-        batch | SampleStatus.GYRO_SAT,
-        batch | SampleStatus.GYRO_SAT | SampleStatus.ACC_SAT,
-        batch,
-        batch | SampleStatus.GYRO_SAT | SampleStatus.TORQUE_SAT,
-    ]
+    sat = SampleStatus.GYRO_SAT | SampleStatus.ACC_SAT | SampleStatus.TORQUE_SAT
+    samples["status"] = [batch | sat, batch | sat, batch | SampleStatus.ACC_SAT, batch | sat]
     return Telemetry(samples)
 
 
@@ -234,6 +232,7 @@ def _cases() -> Iterator[tuple[str, int, Message]]:
         batch_size=10,
         heartbeat_age_ms=87,
         ticks=123_456_789,
+        uptime_ms=123_456,
     )
     yield "heartbeat lost: NEUTRAL", 43, Status(
         mode=BoardMode.NEUTRAL,
@@ -247,6 +246,21 @@ def _cases() -> Iterator[tuple[str, int, Message]]:
         batch_size=10,
         heartbeat_age_ms=0xFFFF,
         ticks=0xFFFFFFFF,
+        uptime_ms=4_294_967,
+    )
+    yield "emergency stop, up for more than 49.7 days", 44, Status(
+        mode=BoardMode.ESTOP,
+        faults=Fault.ESTOP,
+        armed=False,
+        loop_overruns=17,
+        supply_v=24.1,
+        temperature_c=38.0,
+        firmware_version=(1, 2, 3),
+        sample_rate_hz=5000,
+        batch_size=10,
+        heartbeat_age_ms=95,
+        ticks=0x12345678,
+        uptime_ms=0xFFFFFFFF,
     )
     yield "ACK of a heartbeat", 100, Ack(MsgType.HEARTBEAT, 7)
     yield "NACK of a setpoint, out of range", 101, Ack(
@@ -290,6 +304,38 @@ def _stream_cases() -> Iterator[tuple[str, list[bytes | str | Message]]]:
     yield "flipped bit in a payload", [hb[0], "flip", hb[1], hb[2]]
     yield "unknown type with a good CRC", [hb[0], "unknown", hb[1], hb[2]]
     yield "two frames glued, then a telemetry frame", [hb[0], hb[1], _telemetry_level()]
+    yield "a frame that lost its last byte, 0xA5", [
+        bytes.fromhex("a55a0184000004000000000080ab a55a0184010004004600000056"),
+        bytes.fromhex("a55a018402000400020000004ec9 a55a0184030004000300000029f8"),
+    ]
+    yield "reordered, duplicated and lost frames", [
+        b"".join(encode_frame(Heartbeat(0), seq) for seq in (0, 2, 1, 3, 3, 5, 4, 6, 9))
+    ]
+    yield "a sender restart announced by its STATUS", [
+        encode_frame(_status(60_000), 40_000),
+        encode_frame(Heartbeat(0), 40_001),
+        encode_frame(_status(2), 0),
+        encode_frame(Heartbeat(0), 1),
+    ]
+    yield "a sequence that jumps far back (a restart whose STATUS was lost)", [
+        b"".join(encode_frame(Heartbeat(0), seq) for seq in (30_000, 30_001, 1, 2))
+    ]
+
+
+def _status(uptime_ms: int) -> Status:
+    return Status(
+        mode=BoardMode.DISARMED,
+        faults=Fault.NONE,
+        armed=False,
+        loop_overruns=0,
+        supply_v=24.0,
+        temperature_c=30.0,
+        firmware_version=(1, 2, 3),
+        sample_rate_hz=5000,
+        batch_size=10,
+        ticks=uptime_ms * 1000 & 0xFFFFFFFF,
+        uptime_ms=uptime_ms,
+    )
 
 
 def _build_stream(items: list[Any]) -> bytes:
@@ -326,14 +372,13 @@ def build_vectors() -> dict[str, dict[str, Any]]:
             name,
             {"message": type(msg).__name__, "type": int(message_type(msg)), "cases": []},
         )
-        entry["cases"].append(
-            {
-                "name": case_name,
-                "seq": seq,
-                "fields": message_to_fields(msg),
-                "frame_hex": encode_frame(msg, seq).hex(),
-            }
-        )
+        frame = encode_frame(msg, seq)
+        case: dict[str, Any] = {"name": case_name, "seq": seq}
+        with contextlib.suppress(KeyError):  # a type whose table PAYLOAD_FIELDS lacks
+            case["wire"] = payload_fields(frame[3], frame[HEADER_SIZE:-CRC_SIZE])
+        case["fields"] = message_to_fields(msg)
+        case["frame_hex"] = frame.hex()
+        entry["cases"].append(case)
     streams = []
     for case_name, items in _stream_cases():
         data = _build_stream(items)

@@ -19,8 +19,11 @@ import numpy.typing as npt
 
 from protocol.errors import EncodeError
 from protocol.messages import (
+    FAULT_DEFINED_MASK,
     SAMPLE_DTYPE,
     STATUS_BATCH_MASK,
+    STATUS_MODE_MASK,
+    STATUS_RESERVED_MASK,
     Ack,
     AckResult,
     AxisSetpoint,
@@ -53,6 +56,7 @@ __all__ = [
     "MAX_BATCH",
     "MAX_FRAME",
     "MAX_PAYLOAD",
+    "PAYLOAD_FIELDS",
     "PAYLOAD_SIZE",
     "PROTOCOL_VERSION",
     "SAMPLE_WIRE_SIZE",
@@ -63,6 +67,7 @@ __all__ = [
     "encode_payload",
     "encode_telemetry_frames",
     "message_type",
+    "payload_fields",
     "telemetry_payload_size",
     "unpack_telemetry",
 ]
@@ -94,6 +99,7 @@ BATCH_HEADER_SIZE = BATCH_HEADER.size  # 8
 SAMPLE_WIRE_SIZE = 26  # 9 ADC codes in 14 B (+ 4 status bits), 3 encoders, 3 motors
 MAX_BATCH = (MAX_PAYLOAD - BATCH_HEADER_SIZE) // SAMPLE_WIRE_SIZE  # 39
 
+_MAX_MODE_BITS = int(max(BoardMode)) << 4
 # Word columns of SAMPLE_DTYPE viewed as (N, 18) u16: ticks 0-1, gyro 2-4, acc 5-10,
 # encoder 11-13, motor 14-16, status 17.
 _WORDS = SAMPLE_DTYPE.itemsize // 2
@@ -135,7 +141,13 @@ def _pack_samples(
         raise EncodeError("ADC codes must be 12-bit (0..4095)")
     status = words[:, :, 17]
     if ((status ^ status[:, :1]) & STATUS_BATCH_MASK).any():
-        raise EncodeError("status bits 4..15 must be equal across a telemetry batch")
+        raise EncodeError("status bits 4..11 must be equal across a telemetry batch")
+    if (status & STATUS_RESERVED_MASK).any():
+        raise EncodeError("status bits 12..15 are reserved and must be 0")
+    if (status & STATUS_MODE_MASK > _MAX_MODE_BITS).any():
+        raise EncodeError("status bits 4..6 must hold a BoardMode (0..5)")
+    if batch > 1 and not period.all():
+        raise EncodeError("a telemetry batch of more than one sample needs a tick period > 0")
     batch_status = status[:, 0] & STATUS_BATCH_MASK
     # The nine codes and the status nibble form the 112-bit little-endian integer
     # sum(code_k << 12k) | nibble << 108, i.e. 7 u16 words; codes 0..7 repeat every 3 words.
@@ -221,7 +233,8 @@ def unpack_telemetry(
     np.copyto(words[:, :, 11:17], enc_motor)
     status = words[:, :, 17]
     np.right_shift(last, 12, out=status)
-    np.bitwise_or(status, batch_status & STATUS_BATCH_MASK, out=status)  # bits 0-3 reserved
+    # batch_status bits 0-3 and 12-15 are reserved: ignored on receipt
+    np.bitwise_or(status, batch_status & STATUS_BATCH_MASK, out=status)
     # Ticks: first sample's tick + k * period, in wrapping u32 arithmetic.
     ticks = out["ticks"]
     np.multiply(period, _sample_index(batch), out=ticks)
@@ -269,6 +282,57 @@ PAYLOAD_SIZE: dict[MsgType, int] = {
 }
 
 
+# Field names of each fixed payload, in wire order, as docs/protocol.md's tables name them
+# (`x[i]` are elements of array x). The test vectors carry these fields (`wire`).
+PAYLOAD_FIELDS: dict[MsgType, tuple[struct.Struct, tuple[str, ...]]] = {
+    MsgType.STATUS: (_STATUS, (
+        "ticks", "faults", "loop_overruns", "supply_mv", "temperature", "sample_rate_hz",
+        "heartbeat_age_ms", "mode", "flags", "batch_size", "fw_major", "fw_minor", "fw_patch",
+        "uptime_ms", "protocol_revision", "reserved",
+    )),
+    MsgType.ACK: (_ACK, ("command_seq", "command_type", "result", "reason")),
+    MsgType.PARAM_REPORT: (_PARAM_VALUE, ("param", "value")),
+    MsgType.SETPOINT: (_SETPOINT, (
+        "mode", "lock", "ttl_ms", "target[0]", "target[1]", "target[2]",
+    )),
+    MsgType.SET_PARAM: (_PARAM_VALUE, ("param", "value")),
+    MsgType.GET_PARAM: (_GET_PARAM, ("param",)),
+    MsgType.HEARTBEAT: (_HEARTBEAT, ("counter",)),
+    MsgType.DRIFT_CORRECTION: (_DRIFT, ("drift[0]", "drift[1]", "drift[2]")),
+    MsgType.MODE_COMMAND: (_MODE, ("action",)),
+}  # fmt: skip
+
+
+def payload_fields(msg_type: int, payload: bytes) -> dict[str, Any]:
+    """A payload's fields by their table names, as the integers (or f32) on the wire.
+
+    Telemetry: t0, period, batch_status and per sample `adc` (the nine codes c0..c8), `s`
+    (the status nibble), `encoder` and `motor`. Raises KeyError for a type without a table.
+    """
+    if msg_type == MsgType.TELEMETRY:
+        t0, period, batch_status = BATCH_HEADER.unpack_from(payload)
+        rows = []
+        for k in range((len(payload) - BATCH_HEADER_SIZE) // SAMPLE_WIRE_SIZE):
+            at = BATCH_HEADER_SIZE + k * SAMPLE_WIRE_SIZE
+            packed = int.from_bytes(payload[at : at + 14], "little")
+            words = struct.unpack_from("<3H3h", payload, at + 14)
+            rows.append({
+                "adc": [packed >> (12 * i) & 0xFFF for i in range(9)],
+                "s": packed >> 108,
+                "encoder": list(words[:3]),
+                "motor": list(words[3:]),
+            })  # fmt: skip
+        return {"t0": t0, "period": period, "batch_status": batch_status, "samples": rows}
+    layout, names = PAYLOAD_FIELDS[MsgType(msg_type)]
+    out: dict[str, Any] = {}
+    for name, value in zip(names, layout.unpack(payload), strict=True):
+        if name.endswith("]"):
+            out.setdefault(name[: name.index("[")], []).append(value)
+        else:
+            out[name] = value
+    return out
+
+
 def _fixed(value: float, scale: float, what: str) -> int:
     if not math.isfinite(value):
         raise EncodeError(f"{what} must be finite, got {value}")
@@ -293,6 +357,8 @@ def _enum_or_int(enum: type[Any], value: int) -> Any:
 
 def _encode_status(m: Status) -> bytes:
     major, minor, patch = m.firmware_version
+    if int(m.faults) & ~FAULT_DEFINED_MASK:
+        raise EncodeError("fault bits 11..31 are reserved and must be 0")
     return _STATUS.pack(
         m.ticks,
         int(m.faults),
@@ -318,7 +384,7 @@ def _decode_status(p: bytes, seq: int) -> Status:
      mode, flags, batch, major, minor, patch, uptime, revision, _) = _STATUS.unpack(p)  # fmt: skip
     return Status(
         mode=BoardMode(mode),
-        faults=Fault(faults),
+        faults=Fault(faults & FAULT_DEFINED_MASK),  # reserved bits ignored
         armed=bool(flags & _ARMED_BIT),
         loop_overruns=overruns,
         supply_v=supply_mv / 1000.0,

@@ -14,10 +14,12 @@ from protocol import (
     SAMPLE_DTYPE,
     Ack,
     AxisSetpoint,
+    BoardMode,
     Decoder,
     DriftCorrection,
     EncodeError,
     Encoder,
+    Fault,
     Heartbeat,
     ModeAction,
     ModeCommand,
@@ -29,6 +31,7 @@ from protocol import (
     SetParam,
     Setpoint,
     SetpointMode,
+    Status,
     Telemetry,
     crc16,
     encode_frame,
@@ -329,3 +332,60 @@ def test_block_encoding_refuses_partial_batches_and_bad_samples() -> None:
     with pytest.raises(EncodeError):
         encoder.encode_telemetry(bad, batch=5)
     assert encoder.last_seq is None
+
+
+def _refit(data: bytearray) -> bytes:
+    data[-2:] = crc16(bytes(data[2:-2])).to_bytes(2, "little")
+    return bytes(data)
+
+
+def test_reserved_high_bits_of_the_batch_status_and_faults_are_ignored() -> None:
+    data = bytearray(encode_frame(telemetry(3), 0))
+    data[8 + 7] |= 0xF0  # batch_status bits 12-15, reserved
+    (decoded,) = Decoder().feed(_refit(data))
+    assert decoded == telemetry(3)
+    status = encode_frame(Status(BoardMode.DISARMED, Fault.NONE, False, 0, 24.0, 20.0,
+                                 (1, 0, 0), 5000, 10), 0)  # fmt: skip
+    data = bytearray(status)
+    data[8 + 4 + 3] = 0x80  # fault bit 31, reserved
+    data[8 + 21] |= 0xFE  # flags bits 1-7, reserved
+    data[8 + 31] = 0x55  # the reserved byte
+    (decoded,) = Decoder().feed(_refit(data))
+    assert decoded == Decoder().feed(status)[0]
+
+
+def test_undefined_telemetry_values_are_bad_payloads() -> None:
+    mode7 = bytearray(encode_frame(telemetry(3), 0))
+    mode7[8 + 6] |= 0x70
+    period0 = bytearray(encode_frame(telemetry(3), 1))
+    period0[8 + 4 : 8 + 6] = b"\x00\x00"
+    single = bytearray(encode_frame(telemetry(1), 2))
+    single[8 + 4 : 8 + 6] = b"\x00\x00"  # N = 1: a period of 0 is allowed
+    decoder = Decoder(report_rejected=True)
+    out = decoder.feed(_refit(mode7) + _refit(period0) + _refit(single))
+    assert out[:2] == [Rejected(1, NackReason.BAD_VALUE, 0), Rejected(1, NackReason.BAD_VALUE, 1)]
+    assert isinstance(out[2], Telemetry)
+    assert decoder.stats.bad_payload == 2 and decoder.stats.frames_ok == 1
+
+
+def test_the_encoder_refuses_what_the_rules_forbid() -> None:
+    reserved = telemetry(3)
+    samples = reserved.samples.copy()
+    samples["status"] |= 0x1000
+    with pytest.raises(EncodeError):
+        encode_frame(Telemetry(samples), 0)
+    samples = telemetry(3).samples.copy()
+    samples["ticks"] = 77  # all at one tick: period 0
+    with pytest.raises(EncodeError):
+        encode_frame(Telemetry(samples), 0)
+
+
+def test_each_receiver_decodes_only_its_direction() -> None:
+    command = encode_frame(Heartbeat(1), 0)
+    report = encode_frame(Ack(MsgType.HEARTBEAT, 0), 1)
+    host, board = Decoder(receiver="host"), Decoder(receiver="board", report_rejected=True)
+    assert host.feed(command + report) == [Ack(MsgType.HEARTBEAT, 0, seq=1)]
+    assert host.stats.unknown_type == 1
+    assert board.feed(command + report) == [
+        Heartbeat(1, seq=0), Rejected(MsgType.ACK, NackReason.UNKNOWN_TYPE, 1)
+    ]
