@@ -3,11 +3,18 @@
 Run as `stabplat bench protocol [--seconds S] [--batch N] [--repeats R] [--chunk B] [--block]
 [--wall]`. Prints
 
-    protocol.decode samples_per_s=N
+    protocol.decode samples_per_s=N naive_samples_per_s=M ratio=R
+    protocol.decode_c samples_per_s=N
     protocol.encode samples_per_s=N
 
 each the median over the repeats. The decode side feeds one bytes buffer (telemetry plus a
-10 Hz status stream, as the board sends it) to one Decoder in fixed-size chunks. Encoding is
+10 Hz status stream, as the board sends it) to one Decoder in fixed-size chunks. The naive
+reference decodes the same bytes in the same run the obvious way: per frame one `struct`
+unpack of the whole frame and one `binascii.crc_hqx`, then the nine 12-bit codes of each sample
+split with Python integer operations into a tuple per sample (no numpy); `ratio` is ours over
+it, the figure that travels between machines. `decode_c` is the C reference decoder
+(protocol/c/, built with the host's cc through ctypes) on the same bytes, when a compiler is
+there. Encoding is
 one `Encoder.encode(Telemetry)` per batch, or with --block one `Encoder.encode_telemetry` per
 second of samples (the vectorised path).
 
@@ -19,7 +26,9 @@ clock instead (the two agree on an idle machine).
 from __future__ import annotations
 
 import argparse
+import binascii
 import statistics
+import struct
 import sys
 import time
 from collections.abc import Callable
@@ -100,6 +109,75 @@ def _encode_blocks(batches: list[Telemetry], per_block: int, clock: Clock) -> fl
     return clock() - start
 
 
+class NaiveDecoder:
+    """The obvious decoder, as a yardstick: per frame one struct unpack and one crc_hqx."""
+
+    def __init__(self) -> None:
+        self._buf = b""
+        self._layouts: dict[int, struct.Struct] = {}
+
+    def _layout(self, length: int) -> struct.Struct:
+        layout = self._layouts.get(length)
+        if layout is None:
+            batch = (length - 8) // 26
+            body = "IHH" + "7H3H3h" * batch if length >= 34 else f"{length}s"
+            layout = self._layouts[length] = struct.Struct("<2xBBHH" + body + "H")
+        return layout
+
+    def feed(self, data: bytes) -> list[list[tuple[int, ...]]]:
+        """-> the samples of each telemetry frame completed, (ticks, 9 codes, 3 encoders,
+        3 motors, status) per sample."""
+        buf = self._buf + data
+        out: list[list[tuple[int, ...]]] = []
+        pos = 0
+        while True:
+            start = buf.find(b"\xa5\x5a", pos)
+            if start < 0 or len(buf) - start < 8:
+                pos = len(buf) if start < 0 else start
+                break
+            length = buf[start + 6] | buf[start + 7] << 8
+            end = start + 10 + length
+            if length > 1024:
+                pos = start + 1
+                continue
+            if end > len(buf):
+                pos = start
+                break
+            fields = self._layout(length).unpack_from(buf, start)
+            if binascii.crc_hqx(buf[start + 2 : end - 2], 0xFFFF) != fields[-1]:
+                pos = start + 1
+                continue
+            pos = end
+            if fields[1] != 1 or length < 34 or (length - 8) % 26:
+                continue  # not telemetry
+            t0, period, batch_status = fields[4:7]
+            samples = []
+            for k in range((length - 8) // 26):
+                w = fields[7 + 13 * k : 20 + 13 * k]
+                samples.append((
+                    (t0 + k * period) & 0xFFFFFFFF,
+                    w[0] & 0xFFF, (w[0] >> 12) | (w[1] & 0xFF) << 4,
+                    (w[1] >> 8) | (w[2] & 0xF) << 8, w[2] >> 4 & 0xFFF,
+                    w[3] & 0xFFF, (w[3] >> 12) | (w[4] & 0xFF) << 4,
+                    (w[4] >> 8) | (w[5] & 0xF) << 8, w[5] >> 4 & 0xFFF, w[6] & 0xFFF,
+                    *w[7:13], (batch_status & 0x0FF0) | w[6] >> 12,
+                ))  # fmt: skip
+            out.append(samples)
+        self._buf = buf[pos:]
+        return out
+
+
+def _decode_naive(stream: bytes, chunk: int, clock: Clock) -> tuple[int, float]:
+    decoder = NaiveDecoder()
+    feed = decoder.feed
+    samples = 0
+    start = clock()
+    for offset in range(0, len(stream), chunk):
+        for frame in feed(stream[offset : offset + chunk]):
+            samples += len(frame)
+    return samples, clock() - start
+
+
 def _decode(stream: bytes, chunk: int, clock: Clock) -> tuple[int, float, Decoder]:
     decoder = Decoder()
     feed = decoder.feed
@@ -111,6 +189,19 @@ def _decode(stream: bytes, chunk: int, clock: Clock) -> tuple[int, float, Decode
                 samples += len(msg.samples)
     elapsed = clock() - start
     return samples, elapsed, decoder
+
+
+def _c_decoder() -> Callable[[bytes, int, Clock], tuple[int, float]] | None:
+    """The C reference decoder timed like ours, or None when it cannot be built."""
+    try:
+        from protocol.c import build  # noqa: PLC0415
+    except ImportError:
+        return None
+    try:
+        lib = build.load()
+    except build.BuildError:
+        return None
+    return lib.time_decode
 
 
 def main(argv: list[str]) -> int:
@@ -141,15 +232,38 @@ def main(argv: list[str]) -> int:
         if args.block:
             elapsed = _encode_blocks(batches, frames_per_s, clock)
         encode_rates.append(total / elapsed)
-    for _ in range(args.repeats):
+    naive_rates: list[float] = []
+    c_rates: list[float] = []
+    c_decoder = _c_decoder()
+    for _ in range(args.repeats):  # interleaved, so a busy spell hits both alike
         decoded, elapsed, decoder = _decode(stream, args.chunk, clock)
         if decoded != total or decoder.stats.crc_errors or decoder.stats.bytes_skipped:
             print(f"protocol bench: decoded {decoded} of {total} samples: {decoder!r}",
                   file=sys.stderr)
             return 1
         decode_rates.append(decoded / elapsed)
+        naive, elapsed = _decode_naive(stream, args.chunk, clock)
+        if naive != total:
+            print(f"protocol bench: the naive decoder got {naive} of {total}", file=sys.stderr)
+            return 1
+        naive_rates.append(naive / elapsed)
+        if c_decoder is not None:
+            decoded_c, elapsed = c_decoder(stream, args.chunk, clock)
+            if decoded_c != total:
+                print(f"protocol bench: the C decoder got {decoded_c} of {total}",
+                      file=sys.stderr)
+                return 1
+            c_rates.append(decoded_c / elapsed)
 
-    print(f"protocol.decode samples_per_s={statistics.median(decode_rates):.0f}")
+    ours, naive_rate = statistics.median(decode_rates), statistics.median(naive_rates)
+    print(
+        f"protocol.decode samples_per_s={ours:.0f} naive_samples_per_s={naive_rate:.0f} "
+        f"ratio={ours / naive_rate:.2f}"
+    )
+    if c_rates:
+        print(f"protocol.decode_c samples_per_s={statistics.median(c_rates):.0f}")
+    else:
+        print("protocol.decode_c samples_per_s=0 (no C compiler)")
     print(f"protocol.encode samples_per_s={statistics.median(encode_rates):.0f}")
     return 0
 

@@ -57,8 +57,9 @@ def enum_or_int(enum: Any, value: int) -> Any:
 def telemetry(draw: st.DrawFn, max_batch: int = MAX_BATCH) -> Telemetry:
     n = draw(st.integers(1, max_batch))
     t0 = draw(U32)
-    period = draw(U16) if n > 1 else 0
-    batch_status = draw(st.integers(0, 0x0FFF)) << 4
+    period = draw(st.integers(1, 0xFFFF)) if n > 1 else 0
+    # bits 4..11, a defined mode (0..5) in 4..6; 12..15 are reserved (docs/protocol.md §7.1)
+    batch_status = (draw(st.integers(0, 0xFF)) & ~0x07 | draw(st.integers(0, 5))) << 4
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
     samples = make_samples(n)
@@ -74,7 +75,8 @@ def telemetry(draw: st.DrawFn, max_batch: int = MAX_BATCH) -> Telemetry:
 status = st.builds(
     Status,
     mode=st.sampled_from(BoardMode),
-    faults=U32.map(Fault),
+    faults=st.integers(0, 0x7FF).map(Fault),
+    uptime_ms=U32,
     armed=st.booleans(),
     loop_overruns=U32,
     supply_v=U16.map(lambda mv: mv / 1000.0),
@@ -148,13 +150,15 @@ def build_telemetry(seed: int, n: int) -> Telemetry:
     """A batch of n samples with random codes, ticks and status, from a seed."""
     rng = np.random.default_rng(seed)
     samples = make_samples(n)
-    t0, period = int(rng.integers(0, 2**32)), int(rng.integers(0, 2**16)) if n > 1 else 0
+    t0, period = int(rng.integers(0, 2**32)), int(rng.integers(1, 2**16)) if n > 1 else 0
     samples["ticks"] = (t0 + period * np.arange(n, dtype=np.uint64)) & 0xFFFFFFFF
     samples["gyro"] = rng.integers(0, 4096, (n, 3))
     samples["acc"] = rng.integers(0, 4096, (n, 6))
     samples["encoder"] = rng.integers(0, 65536, (n, 3))
     samples["motor"] = rng.integers(-32768, 32768, (n, 3))
-    samples["status"] = (int(rng.integers(0, 4096)) << 4) | rng.integers(0, 16, n)
+    # batch bits 4..11 with a defined mode (0..5 in bits 4..6); 12..15 are reserved (§7.1)
+    batch = int(rng.integers(0, 256)) & ~0x07 | int(rng.integers(0, 6))
+    samples["status"] = (batch << 4) | rng.integers(0, 16, n)
     return Telemetry(samples)
 
 
@@ -168,7 +172,7 @@ def build_message(kind: int, seed: int) -> Message:
     if kind == 1:
         return Status(
             mode=r.choice(list(BoardMode)),
-            faults=Fault(bits(32)),
+            faults=Fault(bits(11)),
             armed=r.random() < 0.5,
             loop_overruns=bits(32),
             supply_v=bits(16) / 1000.0,
