@@ -4,6 +4,7 @@ Run as `stabplat bench protocol [--seconds S] [--batch N] [--repeats R] [--chunk
 [--wall]`. Prints
 
     protocol.decode samples_per_s=N naive_samples_per_s=M ratio=R
+    protocol.decode_gateway samples_per_s=N ratio=R
     protocol.decode_c samples_per_s=N
     protocol.encode samples_per_s=N
 
@@ -14,7 +15,9 @@ unpack of the whole frame and one `binascii.crc_hqx`, then the nine 12-bit codes
 split with Python integer operations into a tuple per sample (no numpy); `ratio` is ours over
 it, the figure that travels between machines. `decode_c` is the C reference decoder
 (protocol/c/, built with the host's cc through ctypes) on the same bytes, when a compiler is
-there. Encoding is
+there. `decode_gateway` is `protocol.Decoder` as the gateway builds it: the same framing, CRC
+and sequence accounting in Python, with the jitted telemetry unpacker of gateway/_kernels.py
+in place of the numpy one (`Decoder(unpack=...)`). Encoding is
 one `Encoder.encode(Telemetry)` per batch, or with --block one `Encoder.encode_telemetry` per
 second of samples (the vectorised path).
 
@@ -46,6 +49,8 @@ from protocol import (
     make_samples,
     raw,
 )
+from protocol.framing import TelemetryUnpacker
+from protocol.wire import unpack_telemetry
 
 Clock = Callable[[], float]
 
@@ -178,8 +183,10 @@ def _decode_naive(stream: bytes, chunk: int, clock: Clock) -> tuple[int, float]:
     return samples, clock() - start
 
 
-def _decode(stream: bytes, chunk: int, clock: Clock) -> tuple[int, float, Decoder]:
-    decoder = Decoder()
+def _decode(
+    stream: bytes, chunk: int, clock: Clock, unpack: TelemetryUnpacker = unpack_telemetry
+) -> tuple[int, float, Decoder]:
+    decoder = Decoder(unpack=unpack)
     feed = decoder.feed
     samples = 0
     start = clock()
@@ -202,6 +209,16 @@ def _c_decoder() -> Callable[[bytes, int, Clock], tuple[int, float]] | None:
     except build.BuildError:
         return None
     return lib.time_decode
+
+
+def _gateway_unpacker() -> TelemetryUnpacker | None:
+    """The gateway's jitted unpacker, compiled before timing; None without numba."""
+    try:
+        from gateway import _kernels  # noqa: PLC0415
+    except ImportError:
+        return None
+    _kernels.warm_up()
+    return _kernels.unpack_telemetry
 
 
 def main(argv: list[str]) -> int:
@@ -234,7 +251,9 @@ def main(argv: list[str]) -> int:
         encode_rates.append(total / elapsed)
     naive_rates: list[float] = []
     c_rates: list[float] = []
+    gateway_rates: list[float] = []
     c_decoder = _c_decoder()
+    jitted = _gateway_unpacker()
     for _ in range(args.repeats):  # interleaved, so a busy spell hits both alike
         decoded, elapsed, decoder = _decode(stream, args.chunk, clock)
         if decoded != total or decoder.stats.crc_errors or decoder.stats.bytes_skipped:
@@ -247,6 +266,9 @@ def main(argv: list[str]) -> int:
             print(f"protocol bench: the naive decoder got {naive} of {total}", file=sys.stderr)
             return 1
         naive_rates.append(naive / elapsed)
+        if jitted is not None:
+            decoded, elapsed, _ = _decode(stream, args.chunk, clock, jitted)
+            gateway_rates.append(decoded / elapsed)
         if c_decoder is not None:
             decoded_c, elapsed = c_decoder(stream, args.chunk, clock)
             if decoded_c != total:
@@ -260,6 +282,9 @@ def main(argv: list[str]) -> int:
         f"protocol.decode samples_per_s={ours:.0f} naive_samples_per_s={naive_rate:.0f} "
         f"ratio={ours / naive_rate:.2f}"
     )
+    if gateway_rates:
+        rate = statistics.median(gateway_rates)
+        print(f"protocol.decode_gateway samples_per_s={rate:.0f} ratio={rate / naive_rate:.2f}")
     if c_rates:
         print(f"protocol.decode_c samples_per_s={statistics.median(c_rates):.0f}")
     else:

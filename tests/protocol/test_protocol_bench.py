@@ -18,10 +18,11 @@ def test_benchmark_prints_its_lines(capsys: pytest.CaptureFixture[str]) -> None:
     spec.loader.exec_module(module)
     assert module.main(["--seconds", "0.2", "--repeats", "1"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 3
+    assert len(lines) == 4
     assert re.fullmatch(
         r"protocol\.decode samples_per_s=\d+ naive_samples_per_s=\d+ ratio=\d+\.\d\d", lines[0]
     )
-    match = re.fullmatch(r"protocol\.decode_c samples_per_s=(\d+)", lines[1])
+    assert re.fullmatch(r"protocol\.decode_gateway samples_per_s=\d+ ratio=\d+\.\d\d", lines[1])
+    match = re.fullmatch(r"protocol\.decode_c samples_per_s=(\d+)", lines[2])
     assert match and int(match.group(1)) > 0  # gcc is on the machine: the C decoder ran
-    assert re.fullmatch(r"protocol\.encode samples_per_s=\d+", lines[2])
+    assert re.fullmatch(r"protocol\.encode samples_per_s=\d+", lines[3])
