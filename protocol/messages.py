@@ -26,6 +26,7 @@ __all__ = [
     "STATUS_SAMPLE_MASK",
     "Ack",
     "AckResult",
+    "AttitudeReference",
     "AxisSetpoint",
     "BoardMode",
     "BoardToHost",
@@ -65,6 +66,7 @@ class MsgType(IntEnum):
     HEARTBEAT = 0x84
     DRIFT_CORRECTION = 0x85
     MODE_COMMAND = 0x86
+    ATTITUDE_REFERENCE = 0x87
 
 
 class BoardMode(IntEnum):
@@ -323,6 +325,18 @@ class DriftCorrection:
     seq: int = 0
 
 
+@dataclass(frozen=True, slots=True)
+class AttitudeReference:
+    """The host's attitude estimate of one past sample: `ticks` (u32) of the last sample of a
+    telemetry frame the board sent, and `q` (4,) platform -> reference, Hamilton, scalar
+    first (2^-30 resolution). The board turns its own attitude estimate by the rotation that
+    takes its estimate of that sample onto `q` (docs/protocol.md §8.7)."""
+
+    ticks: int
+    q: tuple[float, float, float, float]
+    seq: int = 0
+
+
 class ModeAction(IntEnum):
     ARM = 1
     DISARM = 2
@@ -349,5 +363,7 @@ class Rejected:
 
 
 BoardToHost: TypeAlias = Telemetry | Status | Ack | ParamReport
-Command: TypeAlias = Setpoint | SetParam | GetParam | Heartbeat | DriftCorrection | ModeCommand
+Command: TypeAlias = (
+    Setpoint | SetParam | GetParam | Heartbeat | DriftCorrection | ModeCommand | AttitudeReference
+)
 Message: TypeAlias = BoardToHost | Command | Rejected

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 from collections.abc import Callable, Iterator, Mapping
 from enum import IntEnum
@@ -29,6 +30,7 @@ from protocol.messages import (
     SAMPLE_DTYPE,
     Ack,
     AckResult,
+    AttitudeReference,
     AxisSetpoint,
     BoardMode,
     DriftCorrection,
@@ -66,7 +68,7 @@ MESSAGE_CLASSES: dict[str, type] = {
     cls.__name__: cls
     for cls in (
         Telemetry, Status, Ack, ParamReport, Setpoint, SetParam, GetParam, Heartbeat,
-        DriftCorrection, ModeCommand,
+        DriftCorrection, ModeCommand, AttitudeReference,
     )
 }  # fmt: skip
 
@@ -81,6 +83,7 @@ _FILE_NAMES: dict[type, str] = {
     Heartbeat: "heartbeat",
     DriftCorrection: "drift_correction",
     ModeCommand: "mode_command",
+    AttitudeReference: "attitude_reference",
 }
 
 
@@ -169,6 +172,7 @@ _CONVERTERS: dict[type, dict[str, Callable[[Any], Any]]] = {
     },
     DriftCorrection: {"drift": tuple},
     ModeCommand: {"action": ModeAction},
+    AttitudeReference: {"q": tuple},
 }
 
 
@@ -273,6 +277,22 @@ def _cases() -> Iterator[tuple[str, int, Message]]:
     yield "drift estimate", 9, DriftCorrection((1.5e-05, -2.5e-06, 7.2921e-05))
     yield "arm", 10, ModeCommand(ModeAction.ARM)
     yield "emergency stop", 11, ModeCommand(ModeAction.EMERGENCY_STOP)
+    # components on the 2^-30 grid, so that the fields are exactly what decoding gives
+    yield "level, azimuth 30 degrees", 12, AttitudeReference(
+        0x0001E848, _q30((math.cos(math.radians(15.0)), 0.0, 0.0, math.sin(math.radians(15.0))))
+    )
+    yield "roll 10, pitch -20, azimuth 135 degrees, tick near the u32 wrap", 13, (
+        AttitudeReference(
+            0xFFFFFF38,
+            _q30((0.38941790405737065, -0.12697316175171494, -0.14549751542762218,
+                  0.9005897985202398)),
+        )
+    )
+
+
+def _q30(q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    w, x, y, z = (round(c * (1 << 30)) / (1 << 30) for c in q)
+    return (w, x, y, z)
 
 
 def _stream_cases() -> Iterator[tuple[str, list[bytes | str | Message]]]:

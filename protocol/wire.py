@@ -23,6 +23,7 @@ from protocol.messages import (
     STATUS_BATCH_MASK,
     Ack,
     AckResult,
+    AttitudeReference,
     AxisSetpoint,
     BoardMode,
     DriftCorrection,
@@ -247,9 +248,11 @@ _GET_PARAM = struct.Struct("<H")
 _HEARTBEAT = struct.Struct("<I")
 _DRIFT = struct.Struct("<iii")
 _MODE = struct.Struct("<B")
+_REFERENCE = struct.Struct("<Iiiii")
 
 MICRO = 1e6  # setpoint targets: 1 µrad, 1 µrad/s
 NANO = 1e9  # drift: 1 nrad/s
+Q30 = float(1 << 30)  # attitude reference quaternion components: 2^-30
 _ARMED_BIT = 0x01
 
 PAYLOAD_SIZE: dict[MsgType, int] = {
@@ -262,6 +265,7 @@ PAYLOAD_SIZE: dict[MsgType, int] = {
     MsgType.HEARTBEAT: _HEARTBEAT.size,  # 4
     MsgType.DRIFT_CORRECTION: _DRIFT.size,  # 12
     MsgType.MODE_COMMAND: _MODE.size,  # 1
+    MsgType.ATTITUDE_REFERENCE: _REFERENCE.size,  # 20
 }
 
 
@@ -412,6 +416,19 @@ def _decode_mode(p: bytes, seq: int) -> ModeCommand:
     return ModeCommand(action=ModeAction(action), seq=seq)
 
 
+def _encode_reference(m: AttitudeReference) -> bytes:
+    if len(m.q) != 4:
+        raise EncodeError("the attitude reference needs a quaternion of 4 components")
+    if not 0 <= m.ticks <= 0xFFFFFFFF:
+        raise EncodeError(f"ticks {m.ticks} outside u32")
+    return _REFERENCE.pack(m.ticks, *(_fixed(c, Q30, "quaternion component") for c in m.q))
+
+
+def _decode_reference(p: bytes, seq: int) -> AttitudeReference:
+    ticks, w, x, y, z = _REFERENCE.unpack(p)
+    return AttitudeReference(ticks=ticks, q=(w / Q30, x / Q30, y / Q30, z / Q30), seq=seq)
+
+
 _ENCODERS: dict[type, tuple[MsgType, Callable[[Any], bytes]]] = {
     Telemetry: (MsgType.TELEMETRY, _encode_telemetry),
     Status: (MsgType.STATUS, _encode_status),
@@ -423,6 +440,7 @@ _ENCODERS: dict[type, tuple[MsgType, Callable[[Any], bytes]]] = {
     Heartbeat: (MsgType.HEARTBEAT, _encode_heartbeat),
     DriftCorrection: (MsgType.DRIFT_CORRECTION, _encode_drift),
     ModeCommand: (MsgType.MODE_COMMAND, _encode_mode),
+    AttitudeReference: (MsgType.ATTITUDE_REFERENCE, _encode_reference),
 }
 
 # Decoders of the fixed-size payloads, by type byte (telemetry is decoded in bulk).
@@ -436,6 +454,7 @@ PAYLOAD_DECODERS: dict[int, Callable[[bytes, int], Message]] = {
     MsgType.HEARTBEAT: _decode_heartbeat,
     MsgType.DRIFT_CORRECTION: _decode_drift,
     MsgType.MODE_COMMAND: _decode_mode,
+    MsgType.ATTITUDE_REFERENCE: _decode_reference,
 }
 
 
