@@ -194,6 +194,7 @@ class ModeAction(StrEnum):
     DISARM = "disarm"
     EMERGENCY_STOP = "emergency_stop"
     CLEAR_FAULTS = "clear_faults"
+    REALIGN = "realign"  # re-anchor the board's attitude on the estimate now
 
 
 class ModeRequest(_Model):

@@ -47,7 +47,7 @@ SCHEMAS: dict[str, tuple[type[BaseModel], str]] = {
     "setpoint": (m.SetpointRequest, "stabplat/<device>/cmd/setpoint, PUT /setpoint"),
     "command_result": (m.CommandResult, "stabplat/<device>/cmd/result, POST /mode"),
     "commanded": (m.Commanded, "PUT/GET /setpoint response"),
-    "mode": (m.ModeRequest, "POST /mode"),
+    "mode": (m.ModeRequest, "POST /mode, stabplat/<device>/cmd/mode"),
     "capabilities": (m.Capabilities, "GET /capabilities"),
 }
 

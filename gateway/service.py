@@ -24,7 +24,8 @@ from pydantic import ValidationError
 
 from gateway import models as m
 from gateway.commands import CommandOutcome, CommandSender
-from gateway.errors import ConfigError, LinkOpenError, SetpointLimitError
+from gateway.errors import ConfigError, LinkOpenError, NotReadyError, SetpointLimitError
+from gateway.feedback import FeedbackGate, attitude_reference, drift_correction
 from gateway.pipeline import Batch, EstimatorLike, Pipeline, QueuedListener
 from gateway.recording import Recorder, is_replay_port, open_replay
 from gateway.settings import RUNTIME_SECTIONS, GatewaySettings, persist_sections
@@ -59,7 +60,7 @@ _WIRE_ACTION = {
     m.ModeAction.DISARM: WireModeAction.DISARM,
     m.ModeAction.EMERGENCY_STOP: WireModeAction.EMERGENCY_STOP,
     m.ModeAction.CLEAR_FAULTS: WireModeAction.CLEAR_FAULTS,
-}
+}  # REALIGN is no board mode action: it sends an AttitudeReference (submit_mode)
 # Default frames, as gimbal users expect: roll and pitch held level, azimuth follows the base.
 _DEFAULT_FRAMES = (m.AxisFrame.LOCK, m.AxisFrame.LOCK, m.AxisFrame.FOLLOW)
 
@@ -186,15 +187,14 @@ class Gateway:
         )
         self._use_zenoh = zenoh
         self.zenoh: Any = None
-        # Drift back to the board is a listener of its own. It takes only estimated blocks and
-        # only while enabled, so it costs nothing when off and PATCH /config switches it live.
+        # Feedback to the board (drift, attitude reference) is a listener of its own. It takes
+        # only estimated blocks and only while enabled, so it costs nothing when off and
+        # PATCH /config switches it live.
         self._drift_listener = QueuedListener(
             "drift-correction",
             self._track,
             maxsize=64,
-            accept=lambda b: (
-                b.estimate is not None and self.settings.commands.send_drift_correction
-            ),
+            accept=lambda b: b.estimate is not None and self._feedback_enabled(),
         )
         self.pipeline.add_listener(self._drift_listener)
         self.recorder: Recorder | None = None
@@ -217,7 +217,11 @@ class Gateway:
         self.commanded: m.Commanded | None = None
         self._axes = [m.AxisCommand(angle_deg=0.0, rate_dps=0.0, frame=f) for f in _DEFAULT_FRAMES]
         self._drift_next = 0.0
+        self._reference_next = 0.0
+        self._drift_sent: tuple[float, float, float] | None = None  # what the board holds
         self._drift_lock = threading.Lock()
+        self.feedback_gate = FeedbackGate()
+        self.feedback_counters = {"drift_sent": 0, "references_sent": 0, "untrusted": 0}
         self._stack = ExitStack()
         self.started_mono = time.monotonic()
         self._config_lock = threading.Lock()
@@ -244,23 +248,65 @@ class Gateway:
     def __exit__(self, *exc: object) -> None:
         self._stack.close()
 
-    # --- drift back to the board (commands.send_drift_correction) ------------------------------
+    # --- feedback to the board (docs/gateway.md, "Pointing feedback") --------------------------
+
+    def _feedback_enabled(self) -> bool:
+        c = self.settings.commands
+        return c.send_drift_correction or c.send_attitude_reference
+
+    def _estimator_view(self) -> tuple[str, Any]:
+        """(state, drift σ (3,) rad/s or None) of the estimator in use now."""
+        estimator = self.pipeline.estimator
+        return str(getattr(estimator, "state", "running")), getattr(estimator, "drift_sigma", None)
 
     def _track(self, batch: Batch) -> None:
-        if not self.settings.commands.send_drift_correction or batch.estimate is None:
+        """One estimated block: the trusted drift at drift_hz, the attitude of its last sample
+        at attitude_reference_hz. An untrusted estimate (aligning, after an estimator reset,
+        σ too wide) sends nothing: the board keeps what it was last sent."""
+        if batch.estimate is None or not self.link.up:
             return
+        c = self.settings.commands
+        state, drift_sigma = self._estimator_view()
         now = time.monotonic()
-        if now < self._drift_next:
-            return
-        self._drift_next = now + 1.0 / self.settings.publish.drift_hz
-        drift = getattr(batch.estimate, "drift", None)
-        if drift is None:
-            return
-        d = np.asarray(drift, dtype=np.float64).reshape(-1, 3)[-1]
-        with self._drift_lock:  # never after the zero that switching off sends
-            enabled = self.settings.commands.send_drift_correction
-            if enabled and self.link.up and np.all(np.isfinite(d)):
-                self.sender.submit(DriftCorrection(drift=_vec(d)), retries=0)
+        if c.send_drift_correction and now >= self._drift_next:
+            with self._drift_lock:  # never after the zero that switching off sends
+                command = drift_correction(
+                    batch.estimate, state, drift_sigma, self.feedback_gate, self._drift_sent
+                )
+                if command is None:
+                    self.feedback_counters["untrusted"] += 1
+                elif self.settings.commands.send_drift_correction:
+                    self._drift_next = now + 1.0 / self.settings.publish.drift_hz
+                    self._drift_sent = command.drift
+                    self.sender.submit(command, retries=0)
+                    self.feedback_counters["drift_sent"] += 1
+        if c.send_attitude_reference and now >= self._reference_next:
+            reference = attitude_reference(batch.estimate, state, self.feedback_gate)
+            if reference is None:
+                self.feedback_counters["untrusted"] += 1
+            else:
+                self._reference_next = now + 1.0 / c.attitude_reference_hz
+                # the next one follows within 1/attitude_reference_hz: no retries
+                self.sender.submit(reference, retries=0)
+                self.feedback_counters["references_sent"] += 1
+
+    def submit_realign(self) -> Future[CommandOutcome]:
+        """Re-anchor the board on the newest estimate now (the ``realign`` mode action).
+
+        Raises :class:`NotReadyError` when there is no trusted estimate to anchor on."""
+        batch = self.pipeline.latest_estimated
+        state, _ = self._estimator_view()
+        reference = (
+            None
+            if batch is None
+            else attitude_reference(batch.estimate, state, self.feedback_gate)
+        )
+        if reference is None:
+            raise NotReadyError(
+                f"no trusted attitude estimate to realign on (estimator {state}); "
+                "retry once the estimator is running"
+            )
+        return self.sender.submit(reference)
 
     def _on_connect(self) -> None:
         if self.replay:  # the recording holds the live board's answers already
@@ -375,6 +421,8 @@ class Gateway:
         return future, commanded
 
     def submit_mode(self, request: m.ModeRequest) -> Future[CommandOutcome]:
+        if request.action is m.ModeAction.REALIGN:
+            return self.submit_realign()
         return self.sender.submit(ModeCommand(action=_WIRE_ACTION[request.action]))
 
     # --- configuration -------------------------------------------------------------------------
@@ -427,6 +475,7 @@ class Gateway:
                 if was_correcting and not new.commands.send_drift_correction:
                     # Off means the board runs uncorrected again, not on a frozen estimate.
                     self.sender.submit(DriftCorrection(drift=(0.0, 0.0, 0.0)))
+                    self._drift_sent = None
             self.calibration = cal
             if {"estimator", "geometry", "calibration"} & set(patch):
                 self.pipeline.reconfigure(cal, factory)
@@ -573,7 +622,9 @@ class Gateway:
         decoder = {k: int(v) for k, v in _public_counters(d).items()}
         link = self.link.status()
         counters = p.counters
-        publishers = {"drift-correction": self._drift_listener.counters()}
+        publishers = {
+            "drift-correction": {**self._drift_listener.counters(), **self.feedback_counters}
+        }
         if self.recorder is not None:
             publishers["recorder"] = self.recorder.counters()
         if self.zenoh is not None:

@@ -177,8 +177,15 @@ class CommandSettings(_Section):
         default=10.0, gt=0, le=100, description="heartbeat rate to the board"
     )
     send_drift_correction: bool = Field(
-        default=False,
-        description="send the drift estimate to the board (DriftCorrection) at drift_hz",
+        default=True,
+        description="send the trusted drift estimate to the board (DriftCorrection) at drift_hz",
+    )
+    send_attitude_reference: bool = Field(
+        default=True,
+        description="re-anchor the board's attitude on the trusted estimate (AttitudeReference)",
+    )
+    attitude_reference_hz: float = Field(
+        default=5.0, gt=0, le=50, description="attitude reference rate to the board"
     )
 
 

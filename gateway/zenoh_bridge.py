@@ -190,6 +190,9 @@ class ZenohBridge:
         self._declared.append(
             session.declare_subscriber(f"{self.prefix}/cmd/setpoint", self._on_setpoint)
         )
+        self._declared.append(
+            session.declare_subscriber(f"{self.prefix}/cmd/mode", self._on_mode)
+        )
         self._declared.append(session.declare_queryable(f"{self.prefix}/config", self._on_config))
         self._declared.append(session.declare_queryable(f"{self.prefix}/state", self._on_state))
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
@@ -292,6 +295,35 @@ class ZenohBridge:
             else:
                 self._publish_result(
                     m.CommandResult(ok=False, command="setpoint", attempts=0, detail=str(exc))
+                )
+
+        future.add_done_callback(done)
+
+    def _on_mode(self, sample: zenoh.Sample) -> None:
+        """``cmd/mode``: the body of ``POST /mode`` (arm, disarm, ..., realign); its result on
+        ``cmd/result`` like a setpoint's."""
+        self.commands_received += 1
+        command = "mode"
+        try:
+            request = m.ModeRequest.model_validate_json(sample.payload.to_bytes())
+            command = request.action.value
+            future = self.gateway.submit_mode(request)
+        except (ValidationError, GatewayError, ValueError) as exc:
+            self.commands_invalid += 1
+            self._publish_result(
+                m.CommandResult(ok=False, command=command, attempts=0, detail=str(exc))
+            )
+            return
+
+        def done(f: Any) -> None:
+            exc = f.exception()
+            if exc is None:
+                self._publish_result(
+                    m.CommandResult(ok=True, command=command, attempts=f.result().attempts)
+                )
+            else:
+                self._publish_result(
+                    m.CommandResult(ok=False, command=command, attempts=0, detail=str(exc))
                 )
 
         future.add_done_callback(done)

@@ -30,10 +30,12 @@ __all__ = [
     "C_RATE_LIMIT",
     "C_STOW",
     "C_TARGET",
+    "C_TORQUE_FAULT_S",
     "C_TORQUE_LIMIT",
     "FLAG_ACC_SAT",
     "FLAG_ANGLE_LIMIT",
     "FLAG_GYRO_SAT",
+    "FLAG_TORQUE_FAULT",
     "FLAG_TORQUE_SAT",
     "MODE_ANGLE",
     "MODE_DISARMED",
@@ -73,6 +75,9 @@ FLAG_GYRO_SAT = 1
 FLAG_ACC_SAT = 2
 FLAG_TORQUE_SAT = 4
 FLAG_ANGLE_LIMIT = 1 << 11
+# board-internal (never on the wire): an axis's motor command has been clipped for
+# C_TORQUE_FAULT_S without a break, i.e. the motor cannot do what the loop asks (a stall)
+FLAG_TORQUE_FAULT = 1 << 12
 
 # --- state vector layout ----------------------------------------------------------------------
 S_TH = 0  # (3) gimbal angles roll, pitch, azimuth, rad (relative to the carrier)
@@ -89,7 +94,8 @@ S_IPOS = 34  # (3) position-loop integrators, rad·s
 S_OBS_TH = 37  # (3) encoder tracking observer angle, rad
 S_OBS_W = 40  # (3) encoder tracking observer rate, rad/s
 S_FIRST = 43  # 1.0 before the first sample
-NSTATE = 44
+S_TSAT = 44  # (3) time each motor command has been clipped without a break, s
+NSTATE = 47
 
 # --- plant table rows (3 axes each) -----------------------------------------------------------
 P_INERTIA = 0  # kg·m²
@@ -108,7 +114,8 @@ C_TORQUE_LIMIT = 6  # N·m
 C_TARGET = 7  # rad (angle) or rad/s (rate)
 C_LOCK = 8  # 1 = stabilise in the reference frame, 0 = follow the base
 C_STOW = 9  # rad, stow angles
-NCTL = 10
+C_TORQUE_FAULT_S = 10  # s of unbroken clipping that latches the TORQUE_LIMIT fault
+NCTL = 11
 
 # --- random numbers per sample: gyro white (3), GM drive (3), acc white (6), ADC (9) ----------
 R_GYRO = 0
@@ -491,6 +498,7 @@ def run_block(
                 state[S_TAU + i] = 0.0
                 state[S_IRATE + i] = 0.0
                 state[S_IPOS + i] = 0.0
+                state[S_TSAT + i] = 0.0
                 out_motor[k, i] = 0
             out_flags[k] = flags
             continue
@@ -552,12 +560,22 @@ def run_block(
             if not (saturated and tau * e > 0.0):  # conditional integration (anti-windup)
                 state[S_IRATE + i] += e * dt
             code = math.floor(tau / tlim * motor_full_scale + 0.5) if tlim > 0.0 else 0.0
+            clipped = False
             if code >= motor_full_scale:
                 code = motor_full_scale
-                flags |= FLAG_TORQUE_SAT
+                clipped = True
             elif code <= -motor_full_scale:
                 code = -motor_full_scale
+                clipped = True
+            if clipped:
+                # Clipping while the gimbal accelerates through a step is normal; only a
+                # clip that lasts (a blocked gimbal, a load beyond the motor) is a fault.
                 flags |= FLAG_TORQUE_SAT
+                state[S_TSAT + i] += dt
+                if state[S_TSAT + i] >= ctl[C_TORQUE_FAULT_S, i]:
+                    flags |= FLAG_TORQUE_FAULT
+            else:
+                state[S_TSAT + i] = 0.0
             out_motor[k, i] = np.int16(code)
             state[S_TAU + i] = code / motor_full_scale * tlim
         out_flags[k] = flags

@@ -27,6 +27,7 @@ from protocol import (
     SAMPLE_DTYPE,
     Ack,
     AckResult,
+    AttitudeReference,
     BoardMode,
     Decoder,
     DriftCorrection,
@@ -53,7 +54,7 @@ from simulator.engine import Block, Engine
 from simulator.errors import ScenarioError
 from simulator.scenarios import make_scenario
 
-__all__ = ["FIRMWARE_VERSION", "Board"]
+__all__ = ["FIRMWARE_VERSION", "REFERENCE_HISTORY", "Board"]
 
 FIRMWARE_VERSION = (0, 1, 0)
 
@@ -70,6 +71,10 @@ _WANDER_C = 0.3  # slow ambient wander, amplitude
 _WANDER_PERIODS_S = (1800.0, 700.0, 290.0)
 _TEMPERATURE_NOISE_C = 0.03  # sensor noise, rms
 _HOUSEKEEPING_STREAM = 0x484B  # separates these draws from the engine's random streams
+# ATTITUDE_REFERENCE (docs/protocol.md §8.7): the board's estimate at the last sample of each
+# of this many telemetry frames, and how far from unit length a reference may be
+REFERENCE_HISTORY = 256
+_REFERENCE_NORM_TOLERANCE = 1e-3
 
 _MODE_NAMES = {
     k.MODE_DISARMED: BoardMode.DISARMED,
@@ -102,11 +107,12 @@ _COMMAND_TYPES = {
     Heartbeat: MsgType.HEARTBEAT,
     DriftCorrection: MsgType.DRIFT_CORRECTION,
     ModeCommand: MsgType.MODE_COMMAND,
+    AttitudeReference: MsgType.ATTITUDE_REFERENCE,
 }
 _SATURATION_FAULTS = (
     (k.FLAG_GYRO_SAT, Fault.GYRO_SATURATED),
     (k.FLAG_ACC_SAT, Fault.ACC_SATURATED),
-    (k.FLAG_TORQUE_SAT, Fault.TORQUE_LIMIT),
+    (k.FLAG_TORQUE_FAULT, Fault.TORQUE_LIMIT),
     (k.FLAG_ANGLE_LIMIT, Fault.ANGLE_LIMIT),
 )
 
@@ -168,6 +174,13 @@ class Board:
         self._out = bytearray()
         self._fifo = np.zeros(0, dtype=SAMPLE_DTYPE)
         self._fifo_flags = np.zeros(0, dtype=np.uint16)
+        self._fifo_board_q = np.zeros((0, 4))
+        # ring of (ticks, board attitude) at the last sample of each frame sent
+        self._history_ticks = np.zeros(REFERENCE_HISTORY, dtype=np.int64)
+        self._history_q = np.zeros((REFERENCE_HISTORY, 4))
+        self._history_len = 0
+        self._history_next = 0
+        self.references_applied = 0
         self._last: Block | None = None
         self.commands_received = 0
         # Housekeeping has its own generator, so sensor data stay identical for a seed.
@@ -265,6 +278,8 @@ class Board:
             reason = self._set_param(msg, follow_up)
         elif isinstance(msg, GetParam):
             reason = self._get_param(msg, follow_up)
+        elif isinstance(msg, AttitudeReference):
+            reason = self._reference(msg)
         else:  # DriftCorrection
             reason = self._drift(msg)
         self._ack(msg_type, msg.seq, reason)
@@ -390,6 +405,37 @@ class Board:
         self.engine.drift_correction[:] = drift
         return NackReason.OK
 
+    def _reference(self, msg: AttitudeReference) -> NackReason:
+        """docs/protocol.md §8.7: turn the estimate by δ = q ⊗ q_b(ticks)*, history too."""
+        q = np.asarray(msg.q, dtype=np.float64)
+        norm = float(np.linalg.norm(q))
+        if not (np.all(np.isfinite(q)) and abs(norm - 1.0) <= _REFERENCE_NORM_TOLERANCE):
+            return NackReason.OUT_OF_RANGE
+        held = self._history_ticks[: self._history_len]
+        found = np.flatnonzero(held == int(msg.ticks))
+        if len(found) == 0:
+            return NackReason.OUT_OF_RANGE
+        q_then = self._history_q[found[-1]]
+        delta = quat.normalize(quat.multiply(q / norm, quat.conjugate(q_then)))
+        st = self.engine.state
+        st[k.S_QEST : k.S_QEST + 4] = quat.normalize(
+            quat.multiply(delta, st[k.S_QEST : k.S_QEST + 4])
+        )
+        n = self._history_len
+        self._history_q[:n] = quat.normalize(quat.multiply(delta, self._history_q[:n]))
+        if len(self._fifo_board_q):
+            self._fifo_board_q = quat.normalize(quat.multiply(delta, self._fifo_board_q))
+        self.references_applied += 1
+        return NackReason.OK
+
+    def _remember(self, ticks: int, board_q: npt.NDArray[np.float64]) -> None:
+        """The board's attitude at the last sample of a frame just sent."""
+        i = self._history_next
+        self._history_ticks[i] = ticks
+        self._history_q[i] = board_q
+        self._history_next = (i + 1) % REFERENCE_HISTORY
+        self._history_len = min(self._history_len + 1, REFERENCE_HISTORY)
+
     def _change_rate(self, rate_hz: float, follow_up: list[Any]) -> None:
         """A new sample period (DISARMED only): the same unit and physical state continue at
         the new rate; ticks keep counting."""
@@ -416,8 +462,10 @@ class Board:
         ack comes before everything a command causes)."""
         if len(self._fifo):
             follow_up.append(self._frame(self._fifo, self._fifo_flags))
+            self._remember(int(self._fifo["ticks"][-1]), self._fifo_board_q[-1])
             self._fifo = self._fifo[:0]
             self._fifo_flags = self._fifo_flags[:0]
+            self._fifo_board_q = self._fifo_board_q[:0]
 
     # --- board -> host -----------------------------------------------------------------------
     @property
@@ -563,11 +611,24 @@ class Board:
         s["motor"] = blk.motor
         samples = np.concatenate([self._fifo, s]) if len(self._fifo) else s
         flags = np.concatenate([self._fifo_flags, blk.flags]) if len(self._fifo) else blk.flags
+        board_q = (
+            np.concatenate([self._fifo_board_q, blk.board_q]) if len(self._fifo) else blk.board_q
+        )
         full = len(samples) // self.batch * self.batch
-        for i in range(0, full, self.batch):
-            self._send(self._frame(samples[i : i + self.batch].copy(), flags[i : i + self.batch]))
+        if full:
+            # every full frame at once: the bytes of one _frame + encode per frame, vectorised
+            frame_flags = flags[:full].reshape(-1, self.batch)
+            limit = (frame_flags & k.FLAG_ANGLE_LIMIT).any(axis=1)
+            status = (frame_flags & 0x000F) | self._batch_bits()
+            status |= np.where(limit, k.FLAG_ANGLE_LIMIT, 0)[:, None].astype(np.uint16)
+            frames = samples[:full].copy()
+            frames["status"] = status.reshape(-1)
+            self._out += self.encoder.encode_telemetry(frames, self.batch)
+            for last in range(self.batch - 1, full, self.batch):
+                self._remember(int(samples["ticks"][last]), board_q[last])
         self._fifo = samples[full:].copy()
         self._fifo_flags = flags[full:].copy()
+        self._fifo_board_q = board_q[full:].copy()
 
     # --- truth -------------------------------------------------------------------------------
     def truth(self) -> dict[str, Any]:

@@ -150,6 +150,7 @@ class Engine:
         self.ctl[k.C_RATE_LIMIT] = s.rate_limit_rad_s
         self.ctl[k.C_TORQUE_LIMIT] = s.torque_limit_nm
         self.ctl[k.C_STOW] = s.stow_rad
+        self.ctl[k.C_TORQUE_FAULT_S] = s.torque_fault_s
         wn = 2.0 * math.pi * s.observer_bandwidth_hz
         self._obs_k1, self._obs_k2 = 2.0 * 0.9 * wn, wn * wn
         self.drift_correction = np.zeros(3)

@@ -148,6 +148,9 @@ class ServoConfig:
     rate_limit_rad_s: tuple[float, float, float] = (3.0, 3.0, 3.0)
     torque_limit_nm: tuple[float, float, float] = (2.0, 2.0, 2.0)
     stow_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)  # docs/protocol.md: zero here
+    # unbroken clipping of a motor command that latches TORQUE_LIMIT (a firmware constant):
+    # longer than any step's acceleration, far shorter than a stall (docs/simulator.md)
+    torque_fault_s: float = 0.5
     heartbeat_timeout_ms: int = 500
     status_rate_hz: int = 10
     observer_bandwidth_hz: float = 40.0  # encoder tracking observer (follow loops)

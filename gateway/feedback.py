@@ -1,0 +1,108 @@
+"""What the gateway feeds back to the board from its estimate, and when it trusts it.
+
+Two commands close the paper's loop (gyro drift estimated with the accelerometers, the result
+fed to the servo): DRIFT_CORRECTION, the estimated gyro drift that the board removes from its
+rates, and ATTITUDE_REFERENCE, the fused attitude of one past sample that re-anchors the
+board's own gyro-integrated attitude (docs/protocol.md §8.5, §8.7). Both are built here, as
+pure functions of one estimated block, and only from an estimate that passes the gate of
+:class:`FeedbackGate` (docs/gateway.md, "Pointing feedback"). Nothing here sends or blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from protocol import raw
+from protocol.messages import DRIFT_LIMIT_RAD_S, AttitudeReference, DriftCorrection
+
+__all__ = ["FeedbackGate", "attitude_reference", "drift_correction", "frame_end_ticks"]
+
+_DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class FeedbackGate:
+    """When an estimate is good enough to steer the board with.
+
+    Both commands need the estimator ``running`` (past its alignment, not diverged) and
+    finite numbers. A drift component also needs its own 1-σ (``drift_sigma``, rad/s) at
+    most ``max_drift_sigma_dps`` and its value within ``max_drift_dps`` (a plausibility
+    bound: the gyro's turn-on bias is 0.05 °/s 1-σ) and the wire's ±0.05 rad/s; an estimator
+    that reports no drift σ never has its drift sent. The attitude also needs the roll and
+    pitch 1-σ at most ``max_tilt_sigma_deg``.
+    """
+
+    max_tilt_sigma_deg: float = 2.0
+    max_drift_sigma_dps: float = 0.01
+    max_drift_dps: float = 1.0
+
+    def estimator_ready(self, state: str) -> bool:
+        return state == "running"
+
+
+def frame_end_ticks(t_board_s: float) -> int:
+    """The u32 board ticks of a sample from its unwrapped board time (s)."""
+    return round(t_board_s * raw.BOARD_TICK_HZ) & 0xFFFFFFFF
+
+
+def drift_correction(
+    estimate: Any,
+    state: str,
+    drift_sigma: Any,
+    gate: FeedbackGate,
+    previous: tuple[float, float, float] | None = None,
+) -> DriftCorrection | None:
+    """The drift to send from the last row of ``estimate``, or None when there is nothing new.
+
+    Per axis: a component whose σ (``drift_sigma (3,)`` rad/s) is within the gate and whose
+    value is plausible is the estimate's; any other keeps ``previous`` (the last value sent,
+    i.e. the board's; zero when nothing was sent yet). So an axis whose drift the platform
+    cannot observe (the vertical one at rest, docs/estimator.md) is simply not corrected, and
+    an estimator reset never undoes what was learnt. None: no axis is trusted (the estimator
+    not running, no σ, non-finite numbers).
+    """
+    if not gate.estimator_ready(state) or estimate is None or len(estimate.t) == 0:
+        return None
+    if drift_sigma is None:
+        return None
+    d = np.asarray(estimate.drift, dtype=np.float64).reshape(-1, 3)[-1]
+    sigma = np.asarray(drift_sigma, dtype=np.float64).reshape(-1)
+    if sigma.shape != (3,):
+        return None
+    bound = min(gate.max_drift_dps * _DEG, DRIFT_LIMIT_RAD_S)
+    trusted = (
+        np.isfinite(d) & np.isfinite(sigma) & (sigma <= gate.max_drift_sigma_dps * _DEG)
+        & (np.abs(d) <= bound)
+    )
+    if not np.any(trusted):
+        return None
+    base = np.zeros(3) if previous is None else np.asarray(previous, dtype=np.float64)
+    out = np.where(trusted, d, base)
+    return DriftCorrection(drift=(float(out[0]), float(out[1]), float(out[2])))
+
+
+def attitude_reference(estimate: Any, state: str, gate: FeedbackGate) -> AttitudeReference | None:
+    """The last row's attitude as an ATTITUDE_REFERENCE for that sample, or None.
+
+    The last row must be the last sample of a telemetry frame (the pipeline's estimated blocks
+    always end on one; docs/protocol.md §8.7): ``t (M,)`` s of unwrapped board time,
+    ``q (M, 4)`` platform → reference, ``sigma_deg (M, 3)``.
+    """
+    if not gate.estimator_ready(state) or estimate is None or len(estimate.t) == 0:
+        return None
+    q = np.asarray(estimate.q, dtype=np.float64).reshape(-1, 4)[-1]
+    sigma = np.asarray(estimate.sigma_deg, dtype=np.float64).reshape(-1, 3)[-1]
+    t_last = float(np.asarray(estimate.t, dtype=np.float64).reshape(-1)[-1])
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(sigma)) and math.isfinite(t_last)):
+        return None
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > 1e-6 or np.any(sigma[:2] > gate.max_tilt_sigma_deg):
+        return None
+    q = q / norm
+    return AttitudeReference(
+        ticks=frame_end_ticks(t_last), q=(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+    )
