@@ -85,8 +85,14 @@ def drift_correction(
     return DriftCorrection(drift=(float(out[0]), float(out[1]), float(out[2])))
 
 
-def attitude_reference(estimate: Any, state: str, gate: FeedbackGate) -> AttitudeReference | None:
+def attitude_reference(
+    estimate: Any, state: str, gate: FeedbackGate, *, tilt_only: bool = True
+) -> AttitudeReference | None:
     """The last row's attitude as an ATTITUDE_REFERENCE for that sample, or None.
+
+    tilt_only (the gateway's default): the board corrects its vertical and keeps its own
+    azimuth; False also anchors its azimuth on the estimate's (which needs an estimator that
+    knows the platform's initial azimuth: ``estimator.initial_azimuth_deg``).
 
     The last row must be the last sample of a telemetry frame (the pipeline's estimated blocks
     always end on one; docs/protocol.md §8.7): ``t (M,)`` s of unwrapped board time,
@@ -104,5 +110,7 @@ def attitude_reference(estimate: Any, state: str, gate: FeedbackGate) -> Attitud
         return None
     q = q / norm
     return AttitudeReference(
-        ticks=frame_end_ticks(t_last), q=(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+        ticks=frame_end_ticks(t_last),
+        q=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+        tilt_only=tilt_only,
     )

@@ -148,6 +148,7 @@ def run_pointing(
     reference_hz: float = 5.0,
     drift_hz: float = 1.0,
     realign_at_s: tuple[float, ...] = (),
+    reference_azimuth: bool = False,
     estimate: bool = True,
     gate: FeedbackGate | None = None,
     estimator_params: dict[str, Any] | None = None,
@@ -158,7 +159,9 @@ def run_pointing(
     feedback: send DRIFT_CORRECTION (at ``drift_hz``) and ATTITUDE_REFERENCE (at
     ``reference_hz``) from trusted estimates; ``send_drift``/``send_reference`` switch one of
     them alone. realign_at_s: board times at which one ATTITUDE_REFERENCE is sent whatever the
-    schedule (the realign action). The board is armed and the setpoint (``target_deg``
+    schedule (the realign action). reference_azimuth: the references anchor the azimuth too
+    (the estimator here knows the true initial azimuth); by default they are tilt only, as
+    the gateway sends them. The board is armed and the setpoint (``target_deg``
     reference-frame Euler angles, ``lock`` per axis, default :data:`SCENARIO_LOCKS`) sent at
     t = 0; the slew scenario's own setpoints follow at their times. estimate=False runs no
     estimator (open loop only; the estimator columns are NaN).
@@ -274,7 +277,7 @@ def run_pointing(
                     next_drift = now + 1.0 / drift_hz
             realign = bool(realigns) and now >= realigns[0]
             if (send_reference and now >= next_reference) or realign:
-                ref = attitude_reference(result, state, gate)
+                ref = attitude_reference(result, state, gate, tilt_only=not reference_azimuth)
                 if ref is not None:
                     pending.append(ref)
                     counters["references_sent"] += 1

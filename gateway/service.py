@@ -281,7 +281,9 @@ class Gateway:
                     self.sender.submit(command, retries=0)
                     self.feedback_counters["drift_sent"] += 1
         if c.send_attitude_reference and now >= self._reference_next:
-            reference = attitude_reference(batch.estimate, state, self.feedback_gate)
+            reference = attitude_reference(
+                batch.estimate, state, self.feedback_gate, tilt_only=not c.reference_azimuth
+            )
             if reference is None:
                 self.feedback_counters["untrusted"] += 1
             else:
@@ -296,10 +298,11 @@ class Gateway:
         Raises :class:`NotReadyError` when there is no trusted estimate to anchor on."""
         batch = self.pipeline.latest_estimated
         state, _ = self._estimator_view()
+        tilt_only = not self.settings.commands.reference_azimuth
         reference = (
             None
             if batch is None
-            else attitude_reference(batch.estimate, state, self.feedback_gate)
+            else attitude_reference(batch.estimate, state, self.feedback_gate, tilt_only=tilt_only)
         )
         if reference is None:
             raise NotReadyError(

@@ -187,6 +187,10 @@ class CommandSettings(_Section):
     attitude_reference_hz: float = Field(
         default=5.0, gt=0, le=50, description="attitude reference rate to the board"
     )
+    reference_azimuth: bool = Field(
+        default=False,
+        description="the attitude reference anchors the azimuth too (else tilt only)",
+    )
 
 
 class AxisLimits(_Section):

@@ -330,10 +330,12 @@ class AttitudeReference:
     """The host's attitude estimate of one past sample: `ticks` (u32) of the last sample of a
     telemetry frame the board sent, and `q` (4,) platform -> reference, Hamilton, scalar
     first (2^-30 resolution). The board turns its own attitude estimate by the rotation that
-    takes its estimate of that sample onto `q` (docs/protocol.md §8.7)."""
+    takes its estimate of that sample onto `q`; with `tilt_only`, by the part of it that
+    moves the vertical, keeping its own azimuth (docs/protocol.md §8.7)."""
 
     ticks: int
     q: tuple[float, float, float, float]
+    tilt_only: bool = False
     seq: int = 0
 
 

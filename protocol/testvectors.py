@@ -281,11 +281,12 @@ def _cases() -> Iterator[tuple[str, int, Message]]:
     yield "level, azimuth 30 degrees", 12, AttitudeReference(
         0x0001E848, _q30((math.cos(math.radians(15.0)), 0.0, 0.0, math.sin(math.radians(15.0))))
     )
-    yield "roll 10, pitch -20, azimuth 135 degrees, tick near the u32 wrap", 13, (
+    yield "roll 10, pitch -20, azimuth 135 degrees, tilt only, tick near the u32 wrap", 13, (
         AttitudeReference(
             0xFFFFFF38,
             _q30((0.38941790405737065, -0.12697316175171494, -0.14549751542762218,
                   0.9005897985202398)),
+            tilt_only=True,
         )
     )
 

@@ -248,7 +248,8 @@ _GET_PARAM = struct.Struct("<H")
 _HEARTBEAT = struct.Struct("<I")
 _DRIFT = struct.Struct("<iii")
 _MODE = struct.Struct("<B")
-_REFERENCE = struct.Struct("<Iiiii")
+_REFERENCE = struct.Struct("<IiiiiB")
+_TILT_ONLY_BIT = 0x01
 
 MICRO = 1e6  # setpoint targets: 1 µrad, 1 µrad/s
 NANO = 1e9  # drift: 1 nrad/s
@@ -265,7 +266,7 @@ PAYLOAD_SIZE: dict[MsgType, int] = {
     MsgType.HEARTBEAT: _HEARTBEAT.size,  # 4
     MsgType.DRIFT_CORRECTION: _DRIFT.size,  # 12
     MsgType.MODE_COMMAND: _MODE.size,  # 1
-    MsgType.ATTITUDE_REFERENCE: _REFERENCE.size,  # 20
+    MsgType.ATTITUDE_REFERENCE: _REFERENCE.size,  # 21
 }
 
 
@@ -421,12 +422,16 @@ def _encode_reference(m: AttitudeReference) -> bytes:
         raise EncodeError("the attitude reference needs a quaternion of 4 components")
     if not 0 <= m.ticks <= 0xFFFFFFFF:
         raise EncodeError(f"ticks {m.ticks} outside u32")
-    return _REFERENCE.pack(m.ticks, *(_fixed(c, Q30, "quaternion component") for c in m.q))
+    components = (_fixed(c, Q30, "quaternion component") for c in m.q)
+    return _REFERENCE.pack(m.ticks, *components, _TILT_ONLY_BIT if m.tilt_only else 0)
 
 
 def _decode_reference(p: bytes, seq: int) -> AttitudeReference:
-    ticks, w, x, y, z = _REFERENCE.unpack(p)
-    return AttitudeReference(ticks=ticks, q=(w / Q30, x / Q30, y / Q30, z / Q30), seq=seq)
+    ticks, w, x, y, z, flags = _REFERENCE.unpack(p)
+    if flags & ~_TILT_ONLY_BIT:
+        raise ValueError("undefined attitude reference flags")
+    q = (w / Q30, x / Q30, y / Q30, z / Q30)
+    return AttitudeReference(ticks=ticks, q=q, tilt_only=bool(flags & _TILT_ONLY_BIT), seq=seq)
 
 
 _ENCODERS: dict[type, tuple[MsgType, Callable[[Any], bytes]]] = {

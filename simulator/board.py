@@ -417,6 +417,13 @@ class Board:
             return NackReason.OUT_OF_RANGE
         q_then = self._history_q[found[-1]]
         delta = quat.normalize(quat.multiply(q / norm, quat.conjugate(q_then)))
+        if msg.tilt_only:
+            # δ = twist ⊗ swing, twist about the reference vertical: apply the swing only
+            twist = np.array([delta[0], 0.0, 0.0, delta[3]])
+            if float(np.linalg.norm(twist)) > 1e-12:
+                delta = quat.normalize(
+                    quat.multiply(quat.conjugate(quat.normalize(twist)), delta)
+                )
         st = self.engine.state
         st[k.S_QEST : k.S_QEST + 4] = quat.normalize(
             quat.multiply(delta, st[k.S_QEST : k.S_QEST + 4])

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from protocol import Ack, Calibration, Decoder, Encoder, Telemetry, make_samples, raw
-from protocol.messages import GetParam, Heartbeat
+from protocol.messages import AttitudeReference, DriftCorrection, GetParam, Heartbeat
 
 G = raw.STANDARD_GRAVITY_M_S2
 
@@ -77,8 +77,10 @@ class FakeBoard:
         self.closed = True
 
     def non_heartbeats(self) -> list[object]:
-        """Commands other than the gateway's own (heartbeats, the parameter query on connect)."""
-        return [c for c in self.commands if not isinstance(c, Heartbeat | GetParam)]
+        """Commands other than the gateway's own (heartbeats, the parameter query on connect,
+        the pointing feedback: drift corrections and attitude references)."""
+        own = Heartbeat | GetParam | DriftCorrection | AttitudeReference
+        return [c for c in self.commands if not isinstance(c, own)]
 
 
 def _type(msg: object) -> int:

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from estimator import quaternion as quat
+from estimator.tilt import tilt_angle
 from protocol import (
     Ack,
     AttitudeReference,
@@ -140,3 +141,22 @@ def test_an_attitude_reference_for_an_unknown_sample_or_a_non_unit_quaternion_is
         assert not ack.ok and ack.reason == NackReason.OUT_OF_RANGE, (ticks, q)
     assert np.array_equal(board.engine.state[k.S_QEST : k.S_QEST + 4], estimate)
     assert board.references_applied == 0
+
+
+def test_a_tilt_only_reference_levels_the_estimate_and_keeps_its_azimuth() -> None:
+    host = _armed()
+    board = host.board
+    tick = host.frame_ends[-1]
+    q_then = board._history_q[np.flatnonzero(board._history_ticks == tick)[-1]].copy()
+    offset = quat.from_euler(np.radians([1.5, -1.0, 40.0]))  # tilt and a 40° heading error
+    q_ref = quat.multiply(offset, q_then)
+    before = board.engine.state[k.S_QEST : k.S_QEST + 4].copy()
+    ref = AttitudeReference(ticks=tick, q=tuple(float(x) for x in q_ref), tilt_only=True)  # type: ignore[arg-type]
+    assert host.send(ref).ok
+    after = board.engine.state[k.S_QEST : k.S_QEST + 4].copy()
+    # the vertical is the reference's: the same tilt as turning by the whole offset would give
+    want = quat.multiply(offset, before)
+    assert math.degrees(float(tilt_angle(after, want))) < 1e-6
+    # and the azimuth moved by no more than the tilt's coupling, not by 40°
+    moved = quat.multiply(after, quat.conjugate(before))
+    assert abs(math.degrees(quat.to_euler(moved)[2])) < 0.1

@@ -1,0 +1,78 @@
+"""`stabplat bench pointing`: how well a lock setpoint holds, with and without feedback.
+
+For each scenario, in-process and faster than real time (`gateway.pointing.run_pointing`: the
+emulated board and the estimator joined by real encoded bytes, no wall clock), a lock
+setpoint is held for `--duration` s (default 900 s at 5 kHz; the slew scenario also gets its
+own slews), once closed loop (drift correction and attitude reference from the trusted
+estimate, the gateway's defaults) and once open loop (no feedback: the board on its own
+gyros), same seed. The commanded attitude is scored against the simulator's TRUE platform
+attitude from `--from` s (default 60) on, skipping the first second after each slew:
+
+    pointing.<scenario> tilt_rms_deg=N tilt_max_deg=N azimuth_rms_deg=N growth_deg_per_h=N \
+        open_loop_tilt_rms_deg=M            (one line)
+    pointing.<scenario>.estimator tilt_rms_deg=E azimuth_rms_deg=A closed_over_estimator=R
+
+growth_deg_per_h is the least-squares slope of the closed-loop tilt error. The second line is
+the estimator's own error on the closed-loop run, so the goal (closed-loop tilt RMS within
+1.2x the estimator's, growth below 0.1 deg/h) can be checked from the output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from gateway.pointing import SCENARIO_LOCKS, run_pointing
+
+SCENARIOS = tuple(SCENARIO_LOCKS)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="stabplat bench pointing", description=__doc__)
+    parser.add_argument("--duration", type=float, default=900.0, help="simulated s per run")
+    parser.add_argument("--from", dest="from_s", type=float, default=60.0,
+                        help="score from this board time on, s")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--rate", type=float, default=5000.0, help="sample rate, Hz")
+    parser.add_argument("--scenarios", default=",".join(SCENARIOS),
+                        help=f"comma-separated, from {', '.join(SCENARIOS)}")
+    parser.add_argument("--reference-azimuth", action="store_true",
+                        help="the references anchor the azimuth too (default: tilt only, "
+                        "as the gateway sends them)")
+    args = parser.parse_args(argv)
+    wanted = [s for s in args.scenarios.split(",") if s]
+    unknown = [s for s in wanted if s not in SCENARIOS]
+    if unknown or not wanted:
+        print(f"bench pointing: unknown scenario {unknown}; choose from {SCENARIOS}",
+              file=sys.stderr)
+        return 2
+    if not args.duration > args.from_s:
+        print("bench pointing: --duration must exceed --from", file=sys.stderr)
+        return 2
+    for scenario in wanted:
+        common = {"seed": args.seed, "duration_s": args.duration, "rate_hz": args.rate}
+        closed = run_pointing(
+            scenario, feedback=True, reference_azimuth=args.reference_azimuth, **common
+        ).summary(args.from_s)
+        opened = run_pointing(scenario, feedback=False, estimate=False, **common)
+        open_tilt = opened.summary(args.from_s).tilt_rms_deg
+        print(
+            f"pointing.{scenario} tilt_rms_deg={closed.tilt_rms_deg:.4f} "
+            f"tilt_max_deg={closed.tilt_max_deg:.4f} "
+            f"azimuth_rms_deg={closed.azimuth_rms_deg:.4f} "
+            f"growth_deg_per_h={closed.growth_deg_per_h:.4f} "
+            f"open_loop_tilt_rms_deg={open_tilt:.4f}",
+            flush=True,
+        )
+        ratio = closed.tilt_rms_deg / closed.estimator_tilt_rms_deg
+        print(
+            f"pointing.{scenario}.estimator tilt_rms_deg={closed.estimator_tilt_rms_deg:.4f} "
+            f"azimuth_rms_deg={closed.estimator_azimuth_rms_deg:.4f} "
+            f"closed_over_estimator={ratio:.3f}",
+            flush=True,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
