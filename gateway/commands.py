@@ -27,6 +27,7 @@ from gateway.errors import (
     CommandTimeoutError,
     LinkError,
 )
+from gateway.events import nack_remedy
 from protocol import Encoder
 from protocol.messages import Ack, Command, Heartbeat, NackReason
 
@@ -276,9 +277,11 @@ class CommandSender:
         else:
             self.counters.nacked += 1
             reason = ack.reason.name if isinstance(ack.reason, NackReason) else str(ack.reason)
+            remedy = nack_remedy(ack.reason)
             pending.future.set_exception(
                 CommandRejectedError(
                     f"{type(pending.command).__name__} refused by the board: {reason}"
+                    + (f"; {remedy}" if remedy else "")
                 )
             )
 

@@ -10,7 +10,7 @@ platform to reference (ENU).
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -22,6 +22,7 @@ __all__ = [
     "Drift",
     "Servo",
     "Health",
+    "BoardEvent",
     "Stats",
     "SetpointMode",
     "AxisFrame",
@@ -91,6 +92,25 @@ class Servo(_Model):
     clock: ClockInfo
 
 
+class BoardEvent(_Model):
+    """One thing the board did, said once (``stabplat/<device>/events``, ``/health``)."""
+
+    device: str
+    seq: int = Field(description="running number of the gateway's events since start (1, 2, ...)")
+    t_host: float = Field(description="when the gateway saw it (Unix s)")
+    kind: Literal["mode", "fault_raised", "fault_cleared", "setpoint_cleared", "audit"] = Field(
+        description="mode: the board changed mode; fault_raised / fault_cleared: a fault bit "
+        "appeared / went; setpoint_cleared: the setpoint is no longer in force; audit: a "
+        "record of a command or access"
+    )
+    board_mode: str | None = Field(description="the board's mode after it (None: not known yet)")
+    previous_mode: str | None = Field(description="the board's mode before it")
+    fault: str | None = Field(description="the fault's name (fault events)")
+    message: str = Field(description="what happened, in words")
+    remedy: str | None = Field(description="what to do about it (raised faults)")
+    record: dict[str, Any] | None = Field(default=None, description="the audit record (audit)")
+
+
 class Health(_Model):
     """Is the gateway fit for use (``GET /health``, ``stabplat/<device>/health``)."""
 
@@ -108,6 +128,15 @@ class Health(_Model):
     board_faults: list[str]
     zenoh: bool
     clock: ClockInfo
+    remedy: str | None = Field(
+        default=None, description="what to do about the latched board faults (None: none)"
+    )
+    board_events: dict[str, int] = Field(
+        default_factory=dict, description="events since start, by kind (see events)"
+    )
+    recent_events: list[BoardEvent] = Field(
+        default_factory=list, description="the newest board events, oldest first"
+    )
 
 
 class Stats(_Model):

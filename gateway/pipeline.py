@@ -258,7 +258,8 @@ class Pipeline:
     """Reads the link on its own thread and turns bytes into :class:`Batch` es for listeners.
 
     ``estimator_factory(rate_hz)`` builds the estimator; ``reconfigure`` swaps calibration and
-    estimator between two reads (used by PATCH /config). ``on_ack`` receives every Ack.
+    estimator between two reads (used by PATCH /config). ``on_ack`` receives every Ack,
+    ``on_status`` every Status (both on the reader thread: they must not block).
     """
 
     def __init__(
@@ -272,6 +273,7 @@ class Pipeline:
         on_ack: Callable[[Ack], None] | None = None,
         on_param: Callable[[ParamReport], None] | None = None,
         on_connect: Callable[[], None] | None = None,
+        on_status: Callable[[Status], None] | None = None,
     ) -> None:
         self.link = link
         self.decoder = Decoder(unpack=unpack_telemetry)  # the jitted twin of the numpy unpacker
@@ -283,6 +285,7 @@ class Pipeline:
         self._on_ack = on_ack
         self._on_param = on_param
         self._on_connect = on_connect
+        self._on_status = on_status
         self.listeners: list[Listener] = []
         self.raw_listeners: list[RawListener] = []
         self.counters = PipelineCounters()
@@ -411,6 +414,8 @@ class Pipeline:
             elif isinstance(msg, Status):
                 self.board.status = msg
                 self.counters.statuses += 1
+                if self._on_status is not None:
+                    self._on_status(msg)
                 if msg.sample_rate_hz > 0 and msg.sample_rate_hz != self.sample_rate_hz:
                     # The board samples at another rate: the estimator is tuned per rate.
                     self.sample_rate_hz = float(msg.sample_rate_hz)

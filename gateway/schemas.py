@@ -40,6 +40,7 @@ SCHEMAS: dict[str, tuple[type[BaseModel], str]] = {
     "attitude": (m.Attitude, "stabplat/<device>/attitude"),
     "drift": (m.Drift, "stabplat/<device>/drift"),
     "servo": (m.Servo, "stabplat/<device>/servo"),
+    "events": (m.BoardEvent, "stabplat/<device>/events, GET /health (recent_events)"),
     "health": (m.Health, "stabplat/<device>/health, GET /health"),
     "stats": (m.Stats, "stabplat/<device>/stats, GET /stats"),
     "state": (m.State, "stabplat/<device>/state (queryable), GET /state"),

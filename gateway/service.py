@@ -25,6 +25,7 @@ from pydantic import ValidationError
 from gateway import models as m
 from gateway.commands import CommandOutcome, CommandSender
 from gateway.errors import ConfigError, LinkOpenError, SetpointLimitError
+from gateway.events import BoardEvents, board_mode_of
 from gateway.pipeline import Batch, EstimatorLike, Pipeline, QueuedListener
 from gateway.recording import Recorder, is_replay_port, open_replay
 from gateway.settings import RUNTIME_SECTIONS, GatewaySettings, persist_sections
@@ -39,6 +40,7 @@ from protocol.messages import (
     GetParam,
     ModeCommand,
     Setpoint,
+    Status,
 )
 from protocol.messages import ModeAction as WireModeAction
 from protocol.messages import SetpointMode as WireSetpointMode
@@ -133,6 +135,23 @@ def _wrap_deg(x: float) -> float:
     return (x + 180.0) % 360.0 - 180.0
 
 
+def _wrapped(v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Angles in degrees, each wrapped to [-180, 180) (azimuth is published in ±180)."""
+    return (_wrap_deg(v[0]), _wrap_deg(v[1]), _wrap_deg(v[2]))
+
+
+def _f32_deg(rad: float) -> float:
+    """A board parameter (f32 radians) in degrees, with the fewest decimals that are the
+    same f32: 45.0 rather than 45.00000125223908."""
+    target = np.float32(rad)
+    deg = math.degrees(float(target))
+    for decimals in range(10):
+        candidate = round(deg, decimals)
+        if np.float32(math.radians(candidate)) == target:
+            return candidate
+    return deg
+
+
 def _vec(a: Any) -> tuple[float, float, float]:
     v = np.asarray(a, dtype=np.float64).reshape(-1)
     return (float(v[0]), float(v[1]), float(v[2]))
@@ -173,6 +192,7 @@ class Gateway:
             ),
         )
         self.calibration = _make_calibration(settings)
+        self.events = BoardEvents(self.device)
         self.pipeline = Pipeline(
             self.link,
             calibration=self.calibration,
@@ -183,6 +203,7 @@ class Gateway:
             ),
             on_ack=self.sender.on_ack,
             on_connect=self._on_connect,
+            on_status=self._on_status,
         )
         self._use_zenoh = zenoh
         self.zenoh: Any = None
@@ -215,6 +236,7 @@ class Gateway:
             self.pipeline.add_raw_listener(self.recorder)
         self._lock = threading.Lock()
         self.commanded: m.Commanded | None = None
+        self._in_flight: list[m.Commanded] = []  # sent, not yet acked or refused
         self._axes = [m.AxisCommand(angle_deg=0.0, rate_dps=0.0, frame=f) for f in _DEFAULT_FRAMES]
         self._drift_next = 0.0
         self._drift_lock = threading.Lock()
@@ -268,6 +290,33 @@ class Gateway:
         # Ask the board for its parameter table: its angle and rate limits tighten ours.
         self.sender.submit(GetParam(param=Param.ALL))
 
+    def _on_status(self, status: Status) -> None:
+        """On the reader thread: say what changed, and drop a setpoint no longer in force."""
+        events = self.events.observe(status)
+        if not events:
+            return
+        mode = BoardMode(status.mode)
+        raised = {e.fault for e in events if e.kind == "fault_raised"}
+        with self._lock:
+            commanded = self.commanded
+            if commanded is None:
+                return
+            awaited = {board_mode_of(c.mode) for c in self._in_flight}
+            if "SETPOINT_EXPIRED" in raised:
+                reason = f"its ttl of {commanded.ttl_s:g} s ran out"
+            elif "HEARTBEAT_LOST" in raised:
+                reason = "the board lost the gateway's heartbeat"
+            elif mode != board_mode_of(commanded.mode) and mode not in awaited:
+                faults = f" ({', '.join(sorted(f for f in raised if f))})" if raised else ""
+                reason = f"the board left {board_mode_of(commanded.mode).name.lower()}{faults}"
+            else:
+                return
+            self.commanded = None
+        self.events.setpoint_cleared(
+            f"the {commanded.mode.value} setpoint is no longer in force: {reason}; "
+            f"board mode {mode.name.lower()}"
+        )
+
     def effective_limits(self) -> dict[str, m.AxisCapability]:
         """Per axis, the configured limits narrowed by the board's own (when it reported them)."""
         params = self.pipeline.board.params
@@ -278,10 +327,10 @@ class Gateway:
             lo, hi, rate = lim.min_deg, lim.max_deg, lim.max_rate_dps
             angle = params.get(int(axis_param("ANGLE_LIMIT", i)))
             if angle:  # 0 means the axis turns freely
-                lo, hi = max(lo, -math.degrees(angle)), min(hi, math.degrees(angle))
+                lo, hi = max(lo, -_f32_deg(angle)), min(hi, _f32_deg(angle))
             board_rate = params.get(int(axis_param("RATE_LIMIT", i)))
             if board_rate:
-                rate = min(rate, math.degrees(board_rate))
+                rate = min(rate, _f32_deg(board_rate))
             out[name] = m.AxisCapability(
                 name=name,
                 min_deg=lo,
@@ -363,11 +412,13 @@ class Gateway:
                 acked=False,
                 t_host=time.time(),
             )
+            self._in_flight.append(commanded)
             future = self.sender.submit(wire)
 
         def done(f: Future[CommandOutcome]) -> None:
-            if f.exception() is None:
-                with self._lock:
+            with self._lock:
+                self._in_flight.remove(commanded)
+                if f.exception() is None:
                     self._axes = axes
                     self.commanded = commanded.model_copy(update={"acked": True})
 
@@ -460,7 +511,7 @@ class Gateway:
             t_board_s=t_board,
             t_host=t_board * (1 + clock.drift_ppm * 1e-6) + clock.offset_s,
             q=tuple(float(x) for x in np.asarray(e.q)[-1]),  # type: ignore[arg-type]
-            euler_deg=_vec(np.asarray(e.euler_deg)[-1]),
+            euler_deg=_wrapped(_vec(np.asarray(e.euler_deg)[-1])),
             sigma_deg=_vec(np.asarray(e.sigma_deg)[-1]),
             rate_dps=_vec(np.degrees(np.asarray(e.rate).reshape(-1, 3)[-1])),
             estimator_state=str(getattr(self.pipeline.estimator, "state", "running")),
@@ -489,7 +540,7 @@ class Gateway:
         return m.Servo(
             device=self.device,
             t_host=time.time(),
-            gimbal_deg=_vec(np.degrees(batch.gimbal[-1])),
+            gimbal_deg=_wrapped(_vec(np.degrees(batch.gimbal[-1]))),
             gimbal_rate_dps=_vec(np.degrees(batch.gimbal_rate())),
             motor=_vec(batch.motor[-1]),
             board_mode=(status.mode if status is not None else mode).name.lower(),
@@ -565,6 +616,9 @@ class Gateway:
             board_faults=p.board_faults(),
             zenoh=self.zenoh is not None,
             clock=self.clock_info(),
+            remedy=self.events.remedy(),
+            board_events=dict(self.events.counts),
+            recent_events=self.events.history()[-5:],
         )
 
     def stats(self) -> m.Stats:

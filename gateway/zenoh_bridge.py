@@ -1,14 +1,15 @@
 """The gateway's one Zenoh session: publishers, the setpoint subscriber, queryables, liveliness.
 
 Keys under ``stabplat/<device>/`` (docs/zenoh.md): ``attitude``, ``imu``, ``drift``, ``servo``,
-``health``, ``stats`` are published; ``cmd/setpoint`` is subscribed (the REST setpoint schema,
-JSON), and every command received there is answered on ``cmd/result``; ``config`` and
-``state`` are queryables; ``alive`` is a liveliness token.
+``health``, ``stats``, ``events`` are published; ``cmd/setpoint`` is subscribed (the REST
+setpoint schema, JSON), and every command received there is answered on ``cmd/result``;
+``config`` and ``state`` are queryables; ``alive`` is a liveliness token.
 
 Congestion control is chosen per key on purpose: telemetry (attitude, imu, drift, servo,
 health, stats) uses DROP, since a stale sample is worth nothing and a slow subscriber must
 never stall the pipeline; command results use BLOCK, since losing one would leave a client
-waiting. Remote publishers of ``cmd/setpoint`` should use BLOCK for the same reason.
+waiting, and so do board events (rare, and each one matters). Remote publishers of
+``cmd/setpoint`` should use BLOCK for the same reason.
 
 Threads: ``imu`` is put on the pipeline's reader thread as each read is decoded (vectorised
 encoding, DROP congestion control: a put never waits for a subscriber), so a sample reaches
@@ -58,6 +59,7 @@ KEYS: dict[str, tuple[str, zenoh.CongestionControl]] = {
     "health": (JSON_ENCODING, zenoh.CongestionControl.DROP),
     "stats": (JSON_ENCODING, zenoh.CongestionControl.DROP),
     "cmd/result": (JSON_ENCODING, zenoh.CongestionControl.BLOCK),
+    "events": (JSON_ENCODING, zenoh.CongestionControl.BLOCK),
 }
 
 
@@ -115,7 +117,7 @@ class ZenohBridge:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._declared: list[Any] = []
         self.name = "zenoh"  # the pipeline listener protocol: submit() below
-        self.listener: QueuedListener[tuple[str, Batch]] = QueuedListener(
+        self.listener: QueuedListener[tuple[str, Any]] = QueuedListener(
             "zenoh", self._publish_job, maxsize=gateway.settings.publish.queue_size
         )
         self.published: dict[str, int] = dict.fromkeys(KEYS, 0)
@@ -142,6 +144,7 @@ class ZenohBridge:
             raise
         self.listener.start()
         self.gateway.pipeline.add_listener(self)
+        self.gateway.events.add_sink(self.on_event)
         self._periodic = threading.Thread(
             target=self._run_periodic, name="stabplat-zenoh-health", daemon=True
         )
@@ -243,10 +246,16 @@ class ZenohBridge:
             ),
         )
 
-    def _publish_job(self, job: tuple[str, Batch]) -> None:
+    def on_event(self, event: m.BoardEvent) -> None:
+        """A board event (any thread): queued, put on ``events`` by the publishing thread."""
+        self.listener.submit(("events", event))
+
+    def _publish_job(self, job: tuple[str, Any]) -> None:
         key, batch = job
         gw = self.gateway
-        if key == "attitude":
+        if key == "events":
+            self._put_model("events", batch)
+        elif key == "attitude":
             self._put_model("attitude", gw.attitude(batch))
         elif key == "drift":
             self._put_model("drift", gw.drift(batch))
