@@ -53,6 +53,7 @@ __all__ = [
     "QueuedListener",
     "Pipeline",
     "EstimatorLike",
+    "EstimateLike",
     "RateWindow",
     "warm_up_kernels",
 ]
@@ -60,12 +61,35 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
+class EstimateLike(Protocol):
+    """What the gateway reads of an estimate (``estimator.Estimate``), one row per sample of
+    the block: t (M,) s; q (M, 4) platform -> ENU, scalar first; euler_deg and sigma_deg
+    (M, 3); rate (M, 3) rad/s with the drift removed; drift (M, 3) rad/s, platform frame."""
+
+    @property
+    def t(self) -> NDArray[np.float64]: ...
+    @property
+    def q(self) -> NDArray[np.float64]: ...
+    @property
+    def euler_deg(self) -> NDArray[np.float64]: ...
+    @property
+    def sigma_deg(self) -> NDArray[np.float64]: ...
+    @property
+    def rate(self) -> NDArray[np.float64]: ...
+    @property
+    def drift(self) -> NDArray[np.float64]: ...
+
+
 class EstimatorLike(Protocol):
-    """The streaming estimator contract (docs/architecture.md)."""
+    """The streaming estimator contract (docs/architecture.md): ``update`` on each block,
+    ``state`` a word for /health (``running``, ``aligning``, ``diverged``, ...)."""
+
+    @property
+    def state(self) -> str: ...
 
     def update(
         self, t: NDArray[np.float64], gyro: NDArray[np.float64], acc: NDArray[np.float64]
-    ) -> Any: ...
+    ) -> EstimateLike: ...
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -88,7 +112,7 @@ class Batch:
     gimbal: NDArray[np.float64]
     motor: NDArray[np.float64]
     status: NDArray[np.uint16]
-    estimate: Any
+    estimate: EstimateLike | None
     clock: ClockEstimate
     arrival_mono: float
     index: int

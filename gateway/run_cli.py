@@ -144,7 +144,13 @@ def run(args: argparse.Namespace) -> int:
     # The reader, publisher and sender threads share the GIL; a 1 ms switch interval (5 ms by
     # default) bounds how long a just-woken publisher waits behind the estimator.
     sys.setswitchinterval(0.001)
-    app = create_app(settings)
+    servers: list[uvicorn.Server] = []
+
+    def start_failed(exc: BaseException) -> None:  # the gateway is built after REST is up
+        for server in servers:
+            server.should_exit = True
+
+    app = create_app(settings, on_start_failed=start_failed)
     host, port = settings.http.host, settings.http.port
     shown = f"[{host}]" if ":" in host else host
     log.info(
@@ -159,5 +165,10 @@ def run(args: argparse.Namespace) -> int:
         log.info("recording the raw bytes to %s", settings.record.file)
     config = uvicorn.Config(app, host=host, port=port, log_level=settings.log_level.lower())
     server = uvicorn.Server(config)
+    servers.append(server)
     server.run()  # installs SIGINT/SIGTERM handlers; the lifespan closes the gateway
+    startup = app.state.startup
+    if startup is not None and startup.error is not None:
+        print(f"stabplat run: the gateway did not start: {startup.error}")
+        return 1
     return 0

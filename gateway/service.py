@@ -23,6 +23,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from gateway import models as m
+from gateway import views
 from gateway.commands import CommandOutcome, CommandSender
 from gateway.errors import ConfigError, LinkOpenError, SetpointLimitError
 from gateway.events import BoardEvents, board_mode_of
@@ -46,7 +47,7 @@ from protocol.messages import ModeAction as WireModeAction
 from protocol.messages import SetpointMode as WireSetpointMode
 from protocol.params import Param, axis_param
 
-__all__ = ["Gateway", "make_source", "wall_offset"]
+__all__ = ["Gateway", "make_source", "make_calibration", "wall_offset"]
 
 log = logging.getLogger(__name__)
 
@@ -101,7 +102,7 @@ def make_source(settings: GatewaySettings) -> tuple[Callable[[], Transport], str
     return factory, f"simulator:{sim.scenario}", board
 
 
-def _make_calibration(settings: GatewaySettings) -> Calibration:
+def make_calibration(settings: GatewaySettings) -> Calibration:
     try:
         cal = Calibration.from_dict(settings.calibration) if settings.calibration else Calibration()
     except (CalibrationError, ValueError, TypeError) as exc:
@@ -129,15 +130,6 @@ def _estimator_factory(
         )
 
     return factory
-
-
-def _wrap_deg(x: float) -> float:
-    return (x + 180.0) % 360.0 - 180.0
-
-
-def _wrapped(v: tuple[float, float, float]) -> tuple[float, float, float]:
-    """Angles in degrees, each wrapped to [-180, 180) (azimuth is published in ±180)."""
-    return (_wrap_deg(v[0]), _wrap_deg(v[1]), _wrap_deg(v[2]))
 
 
 def _f32_deg(rad: float) -> float:
@@ -191,7 +183,7 @@ class Gateway:
                 else None
             ),
         )
-        self.calibration = _make_calibration(settings)
+        self.calibration = make_calibration(settings)
         self.events = BoardEvents(self.device)
         self.pipeline = Pipeline(
             self.link,
@@ -243,6 +235,7 @@ class Gateway:
         self._stack = ExitStack()
         self.started_mono = time.monotonic()
         self._config_lock = threading.Lock()
+        self._snapshots: dict[str, tuple[Any, ...]] = {}
 
     # --- lifecycle --------------------------------------------------------------------------
 
@@ -257,7 +250,16 @@ class Gateway:
             if self._use_zenoh:
                 from gateway.zenoh_bridge import ZenohBridge
 
-                self.zenoh = stack.enter_context(ZenohBridge(self))
+                bridge = ZenohBridge(
+                    device=self.device,
+                    settings=self.settings.zenoh,
+                    publish=lambda: self.settings.publish,
+                    views=self,
+                    commands=self,
+                )
+                self.zenoh = stack.enter_context(bridge)
+                self.pipeline.add_listener(bridge)  # a listener, like the others
+                self.events.add_sink(bridge.on_event)
             stack.enter_context(self.pipeline)
             self._stack = stack.pop_all()
         log.info("gateway %s on %s", self.device, self.source_name)
@@ -458,7 +460,7 @@ class Gateway:
                 )
             except ValidationError as exc:
                 raise ConfigError(_validation_text(exc)) from exc
-            cal = _make_calibration(new)
+            cal = make_calibration(new)
             factory = _estimator_factory(new, cal)
             try:
                 factory(self.pipeline.sample_rate_hz)  # fail here, not in the reader
@@ -489,166 +491,134 @@ class Gateway:
             self.sender.heartbeat_hz = c.heartbeat_hz
         return self.config_view()
 
-    # --- views --------------------------------------------------------------------------------
+    # --- views (gateway.views builds them; these gather the inputs and keep snapshots) ------
+
+    def _snapshot(self, key: str, source: object, build: Callable[[], Any]) -> Any:
+        """``build()`` once per ``source`` object (a batch): REST readers and the Zenoh
+        publisher share the model built for the newest batch instead of each building one."""
+        held = self._snapshots.get(key)
+        if held is not None and held[0] is source:
+            return held[1]
+        value = build()
+        self._snapshots[key] = (source, value)
+        return value
 
     def clock_info(self, batch: Batch | None = None) -> m.ClockInfo:
         est = batch.clock if batch is not None else self.pipeline.clock.estimate
-        return m.ClockInfo(
-            offset_s=est.offset_s + wall_offset(), drift_ppm=est.drift_ppm, bins=est.bins
-        )
+        return views.clock_info(est, wall_offset())
+
+    def estimator_state(self) -> str:
+        return str(self.pipeline.estimator.state)
 
     def attitude(self, batch: Batch | None = None) -> m.Attitude | None:
         batch = batch or self.pipeline.latest_estimated
-        if batch is None or batch.estimate is None:
+        if batch is None:
             return None
-        e = batch.estimate
-        if len(e.t) == 0:
-            return None
-        t_board = float(e.t[-1])
-        clock = self.clock_info(batch)
-        return m.Attitude(
-            device=self.device,
-            t_board_s=t_board,
-            t_host=t_board * (1 + clock.drift_ppm * 1e-6) + clock.offset_s,
-            q=tuple(float(x) for x in np.asarray(e.q)[-1]),  # type: ignore[arg-type]
-            euler_deg=_wrapped(_vec(np.asarray(e.euler_deg)[-1])),
-            sigma_deg=_vec(np.asarray(e.sigma_deg)[-1]),
-            rate_dps=_vec(np.degrees(np.asarray(e.rate).reshape(-1, 3)[-1])),
-            estimator_state=str(getattr(self.pipeline.estimator, "state", "running")),
-            clock=clock,
+        return self._snapshot(  # type: ignore[no-any-return]
+            "attitude",
+            batch,
+            lambda: views.attitude(
+                self.device, batch, self.clock_info(batch), self.estimator_state()
+            ),
         )
 
     def drift(self, batch: Batch | None = None) -> m.Drift | None:
         batch = batch or self.pipeline.latest_estimated
-        if batch is None or batch.estimate is None:
-            return None
-        d = np.degrees(np.asarray(batch.estimate.drift, dtype=np.float64).reshape(-1, 3)[-1])
-        return m.Drift(
-            device=self.device,
-            t_host=time.time(),
-            drift_dps=_vec(d),
-            drift_dph=_vec(d * 3600.0),
-            clock=self.clock_info(batch),
-        )
-
-    def servo(self, batch: Batch | None = None) -> m.Servo | None:
-        batch = batch or self.pipeline.latest
         if batch is None:
             return None
-        status = self.pipeline.board.status
-        mode = batch.board_mode
-        return m.Servo(
-            device=self.device,
-            t_host=time.time(),
-            gimbal_deg=_wrapped(_vec(np.degrees(batch.gimbal[-1]))),
-            gimbal_rate_dps=_vec(np.degrees(batch.gimbal_rate())),
-            motor=_vec(batch.motor[-1]),
-            board_mode=(status.mode if status is not None else mode).name.lower(),
-            faults=self.pipeline.board_faults(),
-            clock=self.clock_info(batch),
+        return self._snapshot(  # type: ignore[no-any-return]
+            "drift", batch, lambda: views.drift(self.device, batch, self.clock_info(batch))
         )
 
+    def board_mode(self, batch: Batch | None = None) -> BoardMode | None:
+        """The board's mode: its last STATUS, else the mode bits of the newest samples."""
+        status = self.pipeline.board.status
+        if status is not None:
+            return status.mode
+        batch = batch or self.pipeline.latest
+        return batch.board_mode if batch is not None else None
+
+    def servo(self, batch: Batch | None = None) -> m.Servo | None:
+        """Of ``batch``, or for readers the snapshot of the newest batch at most
+        1/``publish.servo_hz`` old (the samples change every read, 500 times a second)."""
+        if batch is None:
+            latest = self.pipeline.latest
+            held = self._snapshots.get("servo")
+            if latest is None:
+                return None
+            if held is not None and time.monotonic() - held[2] < 1.0 / self._servo_hz():
+                return held[1]  # type: ignore[no-any-return]
+            batch = latest
+        held = self._snapshots.get("servo")
+        if held is not None and held[0] is batch:
+            return held[1]  # type: ignore[no-any-return]
+        mode = self.board_mode(batch)
+        value = views.servo(
+            self.device,
+            batch,
+            mode.name.lower() if mode is not None else "unknown",
+            self.pipeline.board_faults(),
+            self.clock_info(batch),
+        )
+        self._snapshots["servo"] = (batch, value, time.monotonic())
+        return value
+
+    def _servo_hz(self) -> float:
+        return self.settings.publish.servo_hz
+
     def state(self) -> m.State:
-        attitude, servo = self.attitude(), self.servo()
-        commanded = self.commanded
-        measured: tuple[float, float, float] | None = None
-        error: tuple[float, float, float] | None = None
-        if commanded is not None and attitude is not None and servo is not None:
-            axes = (commanded.roll, commanded.pitch, commanded.azimuth)
-            measured = tuple(  # type: ignore[assignment]
-                attitude.euler_deg[i] if a.frame is m.AxisFrame.LOCK else servo.gimbal_deg[i]
-                for i, a in enumerate(axes)
-            )
-            if commanded.mode in (m.SetpointMode.ANGLE, m.SetpointMode.NEUTRAL):
-                target = [
-                    a.angle_deg if commanded.mode is m.SetpointMode.ANGLE else 0.0 for a in axes
-                ]
-                if commanded.mode is m.SetpointMode.NEUTRAL:
-                    measured = servo.gimbal_deg
-                assert measured is not None
-                error = tuple(_wrap_deg(target[i] - measured[i]) for i in range(3))  # type: ignore[assignment]
-        return m.State(
-            device=self.device,
-            attitude=attitude,
-            drift=self.drift(),
-            servo=servo,
-            commanded=commanded,
-            measured_deg=measured,
-            tracking_error_deg=error,
+        parts = (self.attitude(), self.drift(), self.servo(), self.commanded)
+        held = self._snapshots.get("state")
+        if held is not None and all(a is b for a, b in zip(held[0], parts, strict=True)):
+            return held[1]  # type: ignore[no-any-return]
+        value = views.state(self.device, *parts)
+        self._snapshots["state"] = (parts, value)
+        return value
+
+    def state_json(self) -> bytes:
+        """``state()`` as JSON, serialised once per new state (``GET /state`` sends this)."""
+        state = self.state()
+        return self._snapshot(  # type: ignore[no-any-return]
+            "state_json", state, lambda: state.model_dump_json().encode()
         )
 
     def health(self) -> m.Health:
-        p, h = self.pipeline, self.settings.health
-        rates = p.rates.rates()
-        age = p.last_frame_age()
-        status = p.board.status
-        mode = status.mode if status is not None else (p.latest.board_mode if p.latest else None)
-        reasons: list[str] = []
-        if not self.link.up:
-            reasons.append(f"link down: {self.link.last_error or 'not connected'}")
-        if age is None:
-            reasons.append("no telemetry yet")
-        elif age > h.max_frame_age_s:
-            reasons.append(f"last frame {age:.2f} s ago")
-        crc = rates.get("crc_errors", 0.0)
-        lost = rates.get("frames_lost", 0.0)
-        if crc > h.max_crc_errors_per_s:
-            reasons.append(f"{crc:.0f} CRC errors/s")
-        if lost > h.max_lost_frames_per_s:
-            reasons.append(f"{lost:.0f} lost frames/s")
-        if mode is BoardMode.ESTOP:
-            reasons.append("board in emergency stop")
-        est_state = str(getattr(p.estimator, "state", "running"))
-        if est_state.lower() in ("failed", "diverged"):
-            reasons.append(f"estimator {est_state}")
-        return m.Health(
-            device=self.device,
-            ok=not reasons,
-            reasons=reasons,
+        p = self.pipeline
+        mode = self.board_mode()
+        return views.health(
+            self.device,
             link_up=self.link.up,
-            link=self.source_name,
-            frame_rate_hz=rates.get("frames_ok", 0.0),
-            crc_errors_per_s=crc,
-            lost_frames_per_s=lost,
-            last_frame_age_s=age,
-            estimator_state=est_state,
+            link_name=self.source_name,
+            link_error=self.link.last_error,
+            rates=p.rates.rates(),
+            last_frame_age_s=p.last_frame_age(),
             board_mode=mode.name.lower() if mode is not None else "unknown",
             board_faults=p.board_faults(),
+            estimator_state=self.estimator_state(),
+            limits=self.settings.health,
             zenoh=self.zenoh is not None,
             clock=self.clock_info(),
             remedy=self.events.remedy(),
-            board_events=dict(self.events.counts),
+            board_events=self.events.counts,
             recent_events=self.events.history()[-5:],
         )
 
     def stats(self) -> m.Stats:
-        p = self.pipeline
-        d = p.decoder.stats
-        decoder = {k: int(v) for k, v in _public_counters(d).items()}
-        link = self.link.status()
-        counters = p.counters
+        link = views.counters_dict(self.link.status())
+        link.pop("down_since", None)
         publishers = {"drift-correction": self._drift_listener.counters()}
         if self.recorder is not None:
             publishers["recorder"] = self.recorder.counters()
         if self.zenoh is not None:
             publishers.update(self.zenoh.counters())
-        return m.Stats(
-            device=self.device,
+        return views.stats(
+            self.device,
             uptime_s=time.monotonic() - self.started_mono,
-            decoder=decoder,
-            link={
-                "up": link.up,
-                "name": link.name,
-                "connects": link.connects,
-                "disconnects": link.disconnects,
-                "last_error": link.last_error,
-                "bytes_in": link.bytes_in,
-                "bytes_out": link.bytes_out,
-                "ended": link.ended,
-            },
-            pipeline={name: getattr(counters, name) for name in counters.__slots__},  # type: ignore[attr-defined]
+            decoder=self.pipeline.decoder.stats,
+            link=link,
+            pipeline=self.pipeline.counters,
             publishers=publishers,
-            commands=self.sender.counters.as_dict(),
+            commands=self.sender.counters,
             clock=self.clock_info(),
         )
 
@@ -664,16 +634,6 @@ class Gateway:
 
     def __repr__(self) -> str:
         return f"Gateway(device={self.device!r}, link={self.link!r}, sender={self.sender!r})"
-
-
-def _public_counters(stats: Any) -> dict[str, Any]:
-    if hasattr(stats, "as_dict"):
-        return dict(stats.as_dict())
-    if hasattr(stats, "__dataclass_fields__"):
-        return {k: getattr(stats, k) for k in stats.__dataclass_fields__ if not k.startswith("_")}
-    if hasattr(stats, "__slots__"):
-        return {k: getattr(stats, k) for k in stats.__slots__ if not k.startswith("_")}
-    return {k: v for k, v in vars(stats).items() if not k.startswith("_") and isinstance(v, int)}
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

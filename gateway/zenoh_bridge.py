@@ -18,9 +18,13 @@ servo) is only *decided* there (rate limits) and queued as ``(key, batch)`` to t
 publishing thread, which wakes only for what is due (about 150 times a second by default, not
 for every 2 ms frame). Health and stats have a timer thread of their own.
 
-Zenoh callbacks run on Zenoh's threads; they call the gateway's thread-safe domain methods and
-never touch asyncio. The session is a context manager and is always closed (an open session
-with a Python callback hangs the interpreter at exit).
+The bridge knows no service: it is given what it needs (docs/architecture.md). It is a pipeline
+listener (``submit(batch)``) and an event sink (``on_event``), wired by whoever builds it; what
+it publishes comes from a :class:`TelemetryViews` (the models of gateway.views, built once per
+batch), and what arrives on ``cmd/setpoint`` goes to a :class:`CommandPort` (validate, send,
+a future for the board's ack). Zenoh callbacks run on Zenoh's threads; they call those
+thread-safe methods and never touch asyncio. The session is a context manager and is always
+closed (an open session with a Python callback hangs the interpreter at exit).
 """
 
 from __future__ import annotations
@@ -30,22 +34,28 @@ import json
 import logging
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Any, Protocol
 
-import numpy as np
 import zenoh
 from pydantic import ValidationError
 
 from gateway import models as m
+from gateway.commands import CommandOutcome
 from gateway.errors import GatewayError
 from gateway.imu_codec import IMU_ENCODING, encode_imu
 from gateway.pipeline import Batch, QueuedListener
-from gateway.settings import DEFAULT_ZENOH_ENDPOINT, ZenohSettings
+from gateway.settings import PublishSettings, ZenohSettings
 
-if TYPE_CHECKING:
-    from gateway.service import Gateway
-
-__all__ = ["ZenohBridge", "zenoh_config", "KEYS", "JSON_ENCODING"]
+__all__ = [
+    "CommandPort",
+    "JSON_ENCODING",
+    "KEYS",
+    "TelemetryViews",
+    "ZenohBridge",
+    "zenoh_config",
+]
 
 log = logging.getLogger(__name__)
 
@@ -106,26 +116,60 @@ class _Every:
         return True
 
 
+class TelemetryViews(Protocol):
+    """What the bridge publishes and answers queries with (the Gateway's views)."""
+
+    def attitude(self, batch: Batch | None = None) -> m.Attitude | None: ...
+    def drift(self, batch: Batch | None = None) -> m.Drift | None: ...
+    def servo(self, batch: Batch | None = None) -> m.Servo | None: ...
+    def health(self) -> m.Health: ...
+    def stats(self) -> m.Stats: ...
+    def state_json(self) -> bytes: ...
+    def config_view(self) -> dict[str, Any]: ...
+
+
+class CommandPort(Protocol):
+    """Where inbound commands go: validated (domain errors raised at once), sent, and a future
+    that resolves on the board's ack."""
+
+    def submit_setpoint(
+        self, request: m.SetpointRequest
+    ) -> tuple[Future[CommandOutcome], m.Commanded]: ...
+
+    def submit_mode(self, request: m.ModeRequest) -> Future[CommandOutcome]: ...
+
+
 class ZenohBridge:
     """Opens the session, declares everything, publishes batches from its own listener."""
 
-    def __init__(self, gateway: Gateway) -> None:
-        self.gateway = gateway
-        self.device = gateway.device
+    def __init__(
+        self,
+        *,
+        device: str,
+        settings: ZenohSettings,
+        publish: Callable[[], PublishSettings],
+        views: TelemetryViews,
+        commands: CommandPort,
+    ) -> None:
+        self.device = device
+        self._settings = settings
+        self._publish = publish  # read on each use: PATCH /config changes it live
+        self.views = views
+        self.commands = commands
         self.prefix = f"stabplat/{self.device}"
         self._session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._declared: list[Any] = []
         self.name = "zenoh"  # the pipeline listener protocol: submit() below
         self.listener: QueuedListener[tuple[str, Any]] = QueuedListener(
-            "zenoh", self._publish_job, maxsize=gateway.settings.publish.queue_size
+            "zenoh", self._publish_job, maxsize=publish().queue_size
         )
         self.published: dict[str, int] = dict.fromkeys(KEYS, 0)
         self.put_errors: dict[str, int] = dict.fromkeys(KEYS, 0)
         self.commands_received = 0
         self.commands_invalid = 0
         self.queries = 0
-        pub = gateway.settings.publish
+        pub = publish()
         self._attitude_every = _Every(pub.attitude_hz)
         self._servo_every = _Every(pub.servo_hz)
         self._drift_every = _Every(pub.drift_hz)
@@ -135,7 +179,7 @@ class ZenohBridge:
     # --- lifecycle --------------------------------------------------------------------------
 
     def __enter__(self) -> ZenohBridge:
-        settings = self.gateway.settings.zenoh
+        settings = self._settings
         self._session = zenoh.open(zenoh_config(settings))
         try:
             self._declare()
@@ -143,8 +187,6 @@ class ZenohBridge:
             self._session.close()
             raise
         self.listener.start()
-        self.gateway.pipeline.add_listener(self)
-        self.gateway.events.add_sink(self.on_event)
         self._periodic = threading.Thread(
             target=self._run_periodic, name="stabplat-zenoh-health", daemon=True
         )
@@ -219,7 +261,7 @@ class ZenohBridge:
             if self._drift_every.due(now):
                 self.listener.submit(("drift", batch))
             return
-        if self.gateway.settings.publish.imu:
+        if self._publish().imu:
             try:
                 self._put_imu(batch)
             except Exception:  # a bug here must not cost the pipeline its batch
@@ -252,7 +294,7 @@ class ZenohBridge:
 
     def _publish_job(self, job: tuple[str, Any]) -> None:
         key, batch = job
-        gw = self.gateway
+        gw = self.views
         if key == "events":
             self._put_model("events", batch)
         elif key == "attitude":
@@ -264,15 +306,15 @@ class ZenohBridge:
 
     def _run_periodic(self) -> None:
         # Health and stats go out even when no telemetry arrives (that is when they matter).
-        while not self._stop.wait(1.0 / self.gateway.settings.publish.health_hz):
+        while not self._stop.wait(1.0 / self._publish().health_hz):
             try:
-                self._put_model("health", self.gateway.health())
-                self._put_model("stats", self.gateway.stats())
+                self._put_model("health", self.views.health())
+                self._put_model("stats", self.views.stats())
             except Exception:
                 log.exception("publishing health failed")
 
     def apply_rates(self) -> None:
-        pub = self.gateway.settings.publish
+        pub = self._publish()
         self._attitude_every.hz = pub.attitude_hz
         self._servo_every.hz = pub.servo_hz
         self._drift_every.hz = pub.drift_hz
@@ -283,7 +325,7 @@ class ZenohBridge:
         self.commands_received += 1
         try:
             request = m.SetpointRequest.model_validate_json(sample.payload.to_bytes())
-            future, _ = self.gateway.submit_setpoint(request)
+            future, _ = self.commands.submit_setpoint(request)
         except (ValidationError, GatewayError, ValueError) as exc:
             self.commands_invalid += 1
             self._publish_result(
@@ -312,7 +354,7 @@ class ZenohBridge:
         self.queries += 1
         query.reply(
             f"{self.prefix}/config",
-            json.dumps(self.gateway.config_view()),
+            json.dumps(self.views.config_view()),
             encoding=zenoh.Encoding(JSON_ENCODING),
         )
 
@@ -320,7 +362,7 @@ class ZenohBridge:
         self.queries += 1
         query.reply(
             f"{self.prefix}/state",
-            self.gateway.state().model_dump_json(),
+            self.views.state_json(),
             encoding=zenoh.Encoding(JSON_ENCODING),
         )
 
@@ -342,5 +384,3 @@ class ZenohBridge:
     def __repr__(self) -> str:
         return f"ZenohBridge(prefix={self.prefix!r}, dropped={self.listener.dropped})"
 
-
-_ = (np, DEFAULT_ZENOH_ENDPOINT)

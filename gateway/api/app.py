@@ -13,6 +13,7 @@ from fastapi import FastAPI
 
 from gateway.api import capabilities, config, health, mode, setpoint, state, stats
 from gateway.api.errors import install_error_handlers
+from gateway.runtime import Startup
 from gateway.service import Gateway
 from gateway.settings import GatewaySettings
 
@@ -30,13 +31,18 @@ pitch about Y, azimuth about Z. The same data streams over Zenoh under `stabplat
 def create_app(
     settings: GatewaySettings,
     gateway_factory: Callable[[GatewaySettings], Gateway] = Gateway,
+    on_start_failed: Callable[[BaseException], None] | None = None,
 ) -> FastAPI:
-    """The app; ``gateway_factory`` builds the gateway when the server starts."""
+    """The app; ``gateway_factory`` builds the gateway when the server starts (on a thread of
+    its own: ``on_start_failed(exc)`` hears when that fails)."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        with gateway_factory(settings) as gateway:
-            app.state.gateway = gateway
+        # Built on a thread of its own (gateway.runtime): REST answers while kernels compile.
+        with Startup(
+            settings, gateway_factory, on_ready=_publish_to(app), on_failed=on_start_failed
+        ) as startup:
+            app.state.startup = startup
             app.state.token = settings.http.token
             yield
             app.state.gateway = None
@@ -48,7 +54,16 @@ def create_app(
         lifespan=lifespan,
     )
     app.state.token = settings.http.token
+    app.state.gateway = None
+    app.state.startup = None
     for module in (health, state, stats, config, setpoint, capabilities, mode):
         app.include_router(module.router)
     install_error_handlers(app)
     return app
+
+
+def _publish_to(app: FastAPI) -> Callable[[Gateway], None]:
+    def ready(gateway: Gateway) -> None:
+        app.state.gateway = gateway  # one reference assignment: safe from the starter thread
+
+    return ready

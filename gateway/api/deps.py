@@ -18,7 +18,11 @@ _bearer = HTTPBearer(auto_error=False, description="the token configured with --
 def get_gateway(request: Request) -> Gateway:
     gateway = getattr(request.app.state, "gateway", None)
     if gateway is None:
-        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "the gateway is not running")
+        startup = getattr(request.app.state, "startup", None)
+        phase = startup.phase if startup is not None else None
+        raise HTTPException(
+            status.HTTP_503_SERVICE_UNAVAILABLE, phase or "the gateway is not running"
+        )
     return gateway  # type: ignore[no-any-return]
 
 

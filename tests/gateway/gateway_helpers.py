@@ -56,6 +56,15 @@ def serve(
         if not thread.is_alive() or time.monotonic() > deadline:
             raise RuntimeError("uvicorn did not start")
         time.sleep(0.02)
+    # The gateway is built on a starter thread (gateway.runtime): wait until it runs.
+    startup = app.state.startup
+    while startup is None or startup.wait(timeout=0.05) is None:
+        if startup is not None and startup.error is not None:
+            server.should_exit = True
+            raise RuntimeError(f"the gateway did not start: {startup.error}")
+        if not thread.is_alive() or time.monotonic() > deadline + 60:
+            raise RuntimeError("the gateway did not start")
+        startup = app.state.startup
     headers = {"Authorization": f"Bearer {token}"} if token else {}
     try:
         with httpx.Client(

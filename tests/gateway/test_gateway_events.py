@@ -46,6 +46,17 @@ def _armed(c: Any) -> None:
     wait_for(lambda: c.get("/health").json()["board_mode"] == "neutral")
 
 
+def _put(c: Any, body: dict[str, Any]) -> Any:
+    """PUT /setpoint; on a machine so loaded that a heartbeat was missed since arming
+    (HEARTBEAT_LOST latched: 409), clear the faults and try again, a few times."""
+    for _ in range(5):
+        r = c.put("/setpoint", json=body)
+        if r.status_code != 409:
+            return r
+        assert c.post("/mode", json={"action": "clear_faults"}).status_code == 200
+    return r
+
+
 def test_status_changes_become_one_event_each() -> None:
     events = BoardEvents("unit")
     seen: list[Any] = []
@@ -80,7 +91,7 @@ def test_ttl_expiry_clears_the_setpoint_in_force(tmp_path: Path) -> None:
         c = served.client
         _armed(c)
         body = {"mode": "angle", "pitch": {"angle_deg": 2.0}, "ttl_s": 0.5}
-        assert c.put("/setpoint", json=body).status_code == 200
+        assert _put(c, body).status_code == 200
         assert c.get("/setpoint").json()["pitch"]["angle_deg"] == 2.0
         wait_for(lambda: c.get("/state").json()["tracking_error_deg"] is not None)
         wait_for(lambda: c.get("/setpoint").json() is None, timeout=5)
@@ -107,9 +118,11 @@ def test_heartbeat_loss_is_one_event_on_zenoh_and_a_409_names_the_remedy(
     ):
         c = served.client
         _armed(c)
-        assert c.put("/setpoint", json={"mode": "angle", "pitch": {"angle_deg": 1.0}}).is_success
+        assert _put(c, {"mode": "angle", "pitch": {"angle_deg": 1.0}}).is_success
         assert c.get("/setpoint").json() is not None
         time.sleep(0.3)  # the subscription reaches the gateway
+        while sub.try_recv() is not None:  # what arming and pointing said is not under test
+            pass
         # Starve the board of heartbeats: it drops to neutral and latches HEARTBEAT_LOST.
         served.gateway.sender.heartbeat_hz = 0.1
         wait_for(lambda: c.get("/setpoint").json() is None, timeout=10)

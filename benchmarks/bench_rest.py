@@ -1,0 +1,160 @@
+"""REST under load: 20 concurrent clients read ``GET /state`` while the gateway streams at 5 kHz.
+
+Three processes, as in `stabplat bench gateway`: the simulated board on a real pty (``stabplat
+sim --pty``), the gateway reading it (``stabplat run --port <pty>``, estimator on), and this
+one, which runs ``--clients`` asyncio clients (httpx, one connection each, each sending its
+next request as soon as the last one answered) and a client-mode Zenoh session counting
+``stabplat/bench/attitude`` messages. Printed, over the measured ``--duration`` (default 30 s):
+
+    rest.state req_per_s=N p50_ms=N p99_ms=N errors=N attitude_hz=N attitude_min_hz=N
+
+``attitude_hz`` is the mean rate of attitude messages; ``attitude_min_hz`` the lowest rate in
+any whole second of the run. Goal: >= 200 req/s, p99 < 50 ms, 0 errors, attitude >= 99 Hz
+throughout (the default publish rate is 100 Hz).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def _load(base: str, clients: int, duration: float) -> tuple[list[float], int]:
+    import httpx
+
+    latencies: list[float] = []
+    errors = 0
+    stop_at = time.monotonic() + duration
+
+    async def one() -> None:
+        nonlocal errors
+        async with httpx.AsyncClient(base_url=base, timeout=10.0) as client:
+            while time.monotonic() < stop_at:
+                started = time.perf_counter()
+                try:
+                    response = await client.get("/state")
+                    ok = response.status_code == 200
+                except httpx.HTTPError:
+                    ok = False
+                if ok:
+                    latencies.append(time.perf_counter() - started)
+                else:
+                    errors += 1
+
+    await asyncio.gather(*(one() for _ in range(clients)))
+    return latencies, errors
+
+
+def _wait_ready(base: str, timeout: float) -> bool:
+    import httpx
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"{base}/state", timeout=2).json().get("attitude") is not None:
+                return True
+        except (httpx.HTTPError, ValueError):
+            pass
+        time.sleep(0.2)
+    return False
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="stabplat bench rest", description=__doc__)
+    parser.add_argument("--duration", type=float, default=30.0, help="measured seconds")
+    parser.add_argument("--clients", type=int, default=20, help="concurrent REST clients")
+    parser.add_argument("--warmup", type=float, default=3.0, help="seconds before measuring")
+    args = parser.parse_args(argv)
+
+    import zenoh
+
+    http_port, zenoh_port = _free_port(), _free_port()
+    endpoint = f"tcp/127.0.0.1:{zenoh_port}"
+    base = f"http://127.0.0.1:{http_port}"
+    arrivals: list[float] = []
+    lock = threading.Lock()
+    recording = threading.Event()
+
+    def on_attitude(sample: zenoh.Sample) -> None:
+        if recording.is_set():
+            with lock:
+                arrivals.append(time.monotonic())
+
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "gateway.cli", "sim", "--pty", "--scenario", "ship",
+         "--seed", "1", "--rate", "5000", "--batch", "10"],
+        cwd=ROOT, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert sim.stdout is not None
+    pty_path = sim.stdout.readline().strip()
+    with tempfile.TemporaryDirectory() as tmp:
+        gateway = subprocess.Popen(
+            [sys.executable, "-m", "gateway.cli", "run", "--port", pty_path,
+             "--device", "bench", "--http", f"127.0.0.1:{http_port}",
+             "--zenoh-listen", endpoint, "--config", str(Path(tmp) / "bench.toml"),
+             "--log-level", "WARNING"],
+            cwd=ROOT,
+        )  # fmt: skip
+        config = zenoh.Config()
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        config.insert_json5("connect/timeout_ms", "-1")
+        config.insert_json5("scouting/multicast/enabled", "false")
+        try:
+            if not _wait_ready(base, 300):
+                print("rest.error the gateway never served an attitude", file=sys.stderr)
+                return 1
+            with (
+                zenoh.open(config) as session,
+                session.declare_subscriber("stabplat/bench/attitude", on_attitude),
+            ):
+                time.sleep(args.warmup)
+                recording.set()
+                started = time.monotonic()
+                latencies, errors = asyncio.run(_load(base, args.clients, args.duration))
+                span = time.monotonic() - started
+                recording.clear()
+        finally:
+            for proc in (gateway, sim):
+                proc.send_signal(signal.SIGINT if proc is sim else signal.SIGTERM)
+                try:
+                    proc.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+    if not latencies:
+        print("rest.error no request answered", file=sys.stderr)
+        return 1
+    ms = np.asarray(latencies) * 1e3
+    with lock:
+        t = np.asarray(arrivals) - started
+    whole = int(span)
+    per_second = np.bincount(t[(t >= 0) & (t < whole)].astype(int), minlength=whole)
+    print(
+        f"rest.state req_per_s={len(ms) / span:.0f} p50_ms={np.percentile(ms, 50):.1f} "
+        f"p99_ms={np.percentile(ms, 99):.1f} errors={errors} "
+        f"attitude_hz={len(t) / span:.1f} attitude_min_hz={per_second.min() if whole else 0}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

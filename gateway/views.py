@@ -1,0 +1,271 @@
+"""The gateway's views as pure functions: what REST and Zenoh both show, from plain inputs.
+
+Each function takes the values it shows (a batch, the board's status, the clock map, the
+counters) and returns a pydantic model from ``gateway.models``; none reads a global, takes a
+lock or does I/O, so the REST routes, the Zenoh publisher and the tests share one definition.
+Angles leave here in degrees, wrapped to ±180° (azimuth too).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from gateway import models as m
+from gateway.pipeline import Batch
+from gateway.timesync import ClockEstimate
+
+__all__ = [
+    "attitude",
+    "clock_info",
+    "counters_dict",
+    "drift",
+    "health",
+    "servo",
+    "stats",
+    "starting_health",
+    "state",
+    "tracking",
+    "wrap_deg",
+]
+
+_NO_CLOCK = m.ClockInfo(offset_s=0.0, drift_ppm=0.0, bins=0)
+
+
+def wrap_deg(x: float) -> float:
+    """An angle in degrees wrapped to [-180, 180)."""
+    return (x + 180.0) % 360.0 - 180.0
+
+
+def _vec(a: Any) -> tuple[float, float, float]:
+    v = np.asarray(a, dtype=np.float64).reshape(-1)
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _wrapped(a: Any) -> tuple[float, float, float]:
+    v = _vec(a)
+    return (wrap_deg(v[0]), wrap_deg(v[1]), wrap_deg(v[2]))
+
+
+def counters_dict(counters: Any) -> dict[str, Any]:
+    """The one way a counters object becomes a dict: a dataclass's public fields, or a
+    mapping as it is (``as_dict()`` where the object has one)."""
+    if isinstance(counters, Mapping):
+        return dict(counters)
+    if hasattr(counters, "as_dict"):
+        return dict(counters.as_dict())
+    if dataclasses.is_dataclass(counters) and not isinstance(counters, type):
+        return {
+            f.name: getattr(counters, f.name)
+            for f in dataclasses.fields(counters)
+            if not f.name.startswith("_")
+        }
+    raise TypeError(f"not a counters object: {type(counters).__name__}")
+
+
+def clock_info(estimate: ClockEstimate, wall_offset_s: float) -> m.ClockInfo:
+    """The tick map, its offset moved from monotonic to wall-clock (Unix) seconds."""
+    return m.ClockInfo(
+        offset_s=estimate.offset_s + wall_offset_s, drift_ppm=estimate.drift_ppm, bins=estimate.bins
+    )
+
+
+def attitude(
+    device: str, batch: Batch, clock: m.ClockInfo, estimator_state: str
+) -> m.Attitude | None:
+    """The newest row of an estimated block (None when it holds no estimate)."""
+    e = batch.estimate
+    if e is None or len(e.t) == 0:
+        return None
+    t_board = float(e.t[-1])
+    return m.Attitude(
+        device=device,
+        t_board_s=t_board,
+        t_host=t_board * (1 + clock.drift_ppm * 1e-6) + clock.offset_s,
+        q=tuple(float(x) for x in np.asarray(e.q)[-1]),  # type: ignore[arg-type]
+        euler_deg=_wrapped(np.asarray(e.euler_deg)[-1]),
+        sigma_deg=_vec(np.asarray(e.sigma_deg)[-1]),
+        rate_dps=_vec(np.degrees(np.asarray(e.rate).reshape(-1, 3)[-1])),
+        estimator_state=estimator_state,
+        clock=clock,
+    )
+
+
+def drift(device: str, batch: Batch, clock: m.ClockInfo) -> m.Drift | None:
+    """The drift estimate of the newest row of an estimated block."""
+    if batch.estimate is None or len(batch.estimate.t) == 0:
+        return None
+    d = np.degrees(np.asarray(batch.estimate.drift, dtype=np.float64).reshape(-1, 3)[-1])
+    return m.Drift(
+        device=device,
+        t_host=time.time(),
+        drift_dps=_vec(d),
+        drift_dph=_vec(d * 3600.0),
+        clock=clock,
+    )
+
+
+def servo(
+    device: str, batch: Batch, board_mode: str, faults: list[str], clock: m.ClockInfo
+) -> m.Servo:
+    """Gimbal angles (±180°) and rates, motor commands, board mode and faults of a batch."""
+    return m.Servo(
+        device=device,
+        t_host=time.time(),
+        gimbal_deg=_wrapped(np.degrees(batch.gimbal[-1])),
+        gimbal_rate_dps=_vec(np.degrees(batch.gimbal_rate())),
+        motor=_vec(batch.motor[-1]),
+        board_mode=board_mode,
+        faults=faults,
+        clock=clock,
+    )
+
+
+def tracking(
+    commanded: m.Commanded | None, attitude: m.Attitude | None, servo: m.Servo | None
+) -> tuple[m.Vec3 | None, m.Vec3 | None]:
+    """Per axis the measured angle (attitude for a locked axis, gimbal for a followed one, the
+    gimbal in neutral) and commanded minus measured, wrapped (angle and neutral modes)."""
+    if commanded is None or attitude is None or servo is None:
+        return None, None
+    axes = (commanded.roll, commanded.pitch, commanded.azimuth)
+    measured: m.Vec3 = tuple(  # type: ignore[assignment]
+        attitude.euler_deg[i] if a.frame is m.AxisFrame.LOCK else servo.gimbal_deg[i]
+        for i, a in enumerate(axes)
+    )
+    if commanded.mode is m.SetpointMode.ANGLE:
+        target = [a.angle_deg for a in axes]
+    elif commanded.mode is m.SetpointMode.NEUTRAL:
+        target, measured = [0.0, 0.0, 0.0], servo.gimbal_deg
+    else:
+        return measured, None
+    error: m.Vec3 = tuple(wrap_deg(target[i] - measured[i]) for i in range(3))  # type: ignore[assignment]
+    return measured, error
+
+
+def state(
+    device: str,
+    attitude: m.Attitude | None,
+    drift: m.Drift | None,
+    servo: m.Servo | None,
+    commanded: m.Commanded | None,
+) -> m.State:
+    """``GET /state``: the views together, with the tracking error against the setpoint in
+    force (None when there is none)."""
+    measured, error = tracking(commanded, attitude, servo)
+    return m.State(
+        device=device,
+        attitude=attitude,
+        drift=drift,
+        servo=servo,
+        commanded=commanded,
+        measured_deg=measured,
+        tracking_error_deg=error,
+    )
+
+
+def health(
+    device: str,
+    *,
+    link_up: bool,
+    link_name: str,
+    link_error: str | None,
+    rates: Mapping[str, float],
+    last_frame_age_s: float | None,
+    board_mode: str,
+    board_faults: list[str],
+    estimator_state: str,
+    limits: Any,
+    zenoh: bool,
+    clock: m.ClockInfo,
+    remedy: str | None = None,
+    board_events: Mapping[str, int] | None = None,
+    recent_events: list[m.BoardEvent] | None = None,
+) -> m.Health:
+    """Is the gateway fit for use: ``ok`` unless a reason says otherwise. ``limits`` are the
+    health settings (max_frame_age_s, max_crc_errors_per_s, max_lost_frames_per_s)."""
+    reasons: list[str] = []
+    if not link_up:
+        reasons.append(f"link down: {link_error or 'not connected'}")
+    if last_frame_age_s is None:
+        reasons.append("no telemetry yet")
+    elif last_frame_age_s > limits.max_frame_age_s:
+        reasons.append(f"last frame {last_frame_age_s:.2f} s ago")
+    crc = rates.get("crc_errors", 0.0)
+    lost = rates.get("frames_lost", 0.0)
+    if crc > limits.max_crc_errors_per_s:
+        reasons.append(f"{crc:.0f} CRC errors/s")
+    if lost > limits.max_lost_frames_per_s:
+        reasons.append(f"{lost:.0f} lost frames/s")
+    if board_mode == "estop":
+        reasons.append("board in emergency stop")
+    if estimator_state.lower() in ("failed", "diverged"):
+        reasons.append(f"estimator {estimator_state}")
+    return m.Health(
+        device=device,
+        ok=not reasons,
+        reasons=reasons,
+        link_up=link_up,
+        link=link_name,
+        frame_rate_hz=rates.get("frames_ok", 0.0),
+        crc_errors_per_s=crc,
+        lost_frames_per_s=lost,
+        last_frame_age_s=last_frame_age_s,
+        estimator_state=estimator_state,
+        board_mode=board_mode,
+        board_faults=board_faults,
+        zenoh=zenoh,
+        clock=clock,
+        remedy=remedy,
+        board_events=dict(board_events or {}),
+        recent_events=list(recent_events or []),
+    )
+
+
+def stats(
+    device: str,
+    *,
+    uptime_s: float,
+    decoder: Any,
+    link: Any,
+    pipeline: Any,
+    publishers: Mapping[str, Mapping[str, int]],
+    commands: Any,
+    clock: m.ClockInfo,
+) -> m.Stats:
+    """Counters since start; each counters object goes through :func:`counters_dict`."""
+    return m.Stats(
+        device=device,
+        uptime_s=uptime_s,
+        decoder={k: int(v) for k, v in counters_dict(decoder).items()},
+        link=counters_dict(link),
+        pipeline=counters_dict(pipeline),
+        publishers={k: dict(v) for k, v in publishers.items()},
+        commands=counters_dict(commands),
+        clock=clock,
+    )
+
+
+def starting_health(device: str, source: str, reason: str) -> m.Health:
+    """``/health`` while the gateway is still being built (503): ``reason`` says what for."""
+    return m.Health(
+        device=device,
+        ok=False,
+        reasons=[reason],
+        link_up=False,
+        link=source,
+        frame_rate_hz=0.0,
+        crc_errors_per_s=0.0,
+        lost_frames_per_s=0.0,
+        last_frame_age_s=None,
+        estimator_state="starting",
+        board_mode="unknown",
+        board_faults=[],
+        zenoh=False,
+        clock=_NO_CLOCK,
+    )
+
