@@ -13,9 +13,16 @@ decoding, calibration, estimation, publishing, Zenoh on loopback. Printed (media
 
     gateway.latency p50_ms=N p99_ms=N
     gateway.latency_in_gateway p50_ms=N p99_ms=N   (serial read -> subscriber: the gateway's share)
-    gateway.cpu percent=N            (of one core, gateway process, after warm-up)
+    gateway.cpu percent=N relay_percent=M ratio=R
+                                     (of one core, after warm-up: the gateway, and a minimal
+                                     relay measured in the same run, see below)
     gateway.memory rss_mb_start=N rss_mb_end=N
     gateway.throughput samples_per_s=N imu_messages=N dropped=N
+
+The reference for the CPU figure is a minimal relay, run beside the gateway in the same
+window on a second simulated board: it reads its pty, decodes the frames (the protocol
+decoder) and puts each frame's samples on Zenoh, nothing else (``--relay PTY ENDPOINT`` runs
+it). Absolute CPU figures do not travel between machines; the ratio does (goal: <= 2).
 
 ``--duration S`` (default 600) sets the measured time; ``--warmup S`` (default 5) is excluded.
 """
@@ -58,7 +65,42 @@ def _proc_rss_mb(pid: int) -> float:
     return float("nan")
 
 
+def relay(pty_path: str, endpoint: str) -> int:
+    """The minimal relay: pty -> decoder -> each telemetry frame's samples on Zenoh."""
+    import serial
+    import zenoh
+
+    from protocol import Decoder
+    from protocol.messages import Telemetry
+
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    decoder = Decoder()
+    with (
+        serial.Serial(pty_path, 2_000_000, timeout=0.02) as port,
+        zenoh.open(config) as session,
+    ):
+        publisher = session.declare_publisher(
+            "stabplat/relay/imu", congestion_control=zenoh.CongestionControl.DROP
+        )
+        while not stop.is_set():
+            data = port.read(65536)
+            if not data:
+                continue
+            for msg in decoder.feed(data):
+                if isinstance(msg, Telemetry):
+                    publisher.put(msg.samples.tobytes())
+        publisher.undeclare()
+    return 0
+
+
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["--relay"]:
+        return relay(argv[1], argv[2])
     parser = argparse.ArgumentParser(prog="stabplat bench gateway", description=__doc__)
     parser.add_argument("--duration", type=float, default=600.0, help="measured seconds")
     parser.add_argument("--warmup", type=float, default=5.0, help="seconds excluded at start")
@@ -88,13 +130,22 @@ def main(argv: list[str]) -> int:
             host_latencies.append(received - batch.t_read_host)
             samples[0] += len(batch.t_board_s)
 
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "gateway.cli", "sim", "--pty", "--scenario", args.scenario,
-         "--seed", "1", "--rate", "5000", "--batch", "10"],
-        cwd=ROOT, stdout=subprocess.PIPE, text=True,
+    def board() -> tuple[subprocess.Popen[str], str]:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "gateway.cli", "sim", "--pty", "--scenario", args.scenario,
+             "--seed", "1", "--rate", "5000", "--batch", "10"],
+            cwd=ROOT, stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert proc.stdout is not None
+        return proc, proc.stdout.readline().strip()
+
+    sim, pty_path = board()
+    relay_sim, relay_pty = board()
+    relay_proc = subprocess.Popen(
+        [sys.executable, str(Path(__file__).resolve()), "--relay", relay_pty,
+         f"tcp/127.0.0.1:{_free_port()}"],
+        cwd=ROOT,
     )  # fmt: skip
-    assert sim.stdout is not None
-    pty_path = sim.stdout.readline().strip()
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [
             sys.executable, "-m", "gateway.cli", "run", "--port", pty_path,
@@ -118,16 +169,18 @@ def main(argv: list[str]) -> int:
                     print("gateway.error exited during warm-up", file=sys.stderr)
                     return 1
                 cpu0, wall0 = _proc_cpu_s(gateway.pid), time.monotonic()
+                relay0 = _proc_cpu_s(relay_proc.pid)
                 rss_start = _proc_rss_mb(gateway.pid)
                 recording.set()
                 time.sleep(args.duration)
                 recording.clear()
                 cpu1, wall1 = _proc_cpu_s(gateway.pid), time.monotonic()
+                relay1 = _proc_cpu_s(relay_proc.pid)
                 rss_end = _proc_rss_mb(gateway.pid)
                 stats = _stats(http_port)
         finally:
-            for proc in (gateway, sim):
-                proc.send_signal(signal.SIGINT if proc is sim else signal.SIGTERM)
+            for proc in (gateway, relay_proc, sim, relay_sim):
+                proc.send_signal(signal.SIGINT if proc in (sim, relay_sim) else signal.SIGTERM)
                 try:
                     proc.wait(timeout=15)
                 except subprocess.TimeoutExpired:
@@ -150,7 +203,12 @@ def main(argv: list[str]) -> int:
         f"gateway.latency_in_gateway p50_ms={np.percentile(host_ms, 50):.3f} "
         f"p99_ms={np.percentile(host_ms, 99):.3f}"
     )
-    print(f"gateway.cpu percent={100.0 * (cpu1 - cpu0) / span:.1f}")
+    gateway_pct = 100.0 * (cpu1 - cpu0) / span
+    relay_pct = 100.0 * (relay1 - relay0) / span
+    ratio = gateway_pct / relay_pct if relay_pct > 0 else float("inf")
+    print(
+        f"gateway.cpu percent={gateway_pct:.1f} relay_percent={relay_pct:.1f} ratio={ratio:.2f}"
+    )
     print(f"gateway.memory rss_mb_start={rss_start:.1f} rss_mb_end={rss_end:.1f}")
     print(
         f"gateway.throughput samples_per_s={n_samples / span:.0f} "

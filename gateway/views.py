@@ -268,4 +268,3 @@ def starting_health(device: str, source: str, reason: str) -> m.Health:
         zenoh=False,
         clock=_NO_CLOCK,
     )
-
