@@ -24,9 +24,11 @@ from typing import Any
 
 from gateway.settings import GatewaySettings
 
-__all__ = ["GROUPS", "cold_groups", "fill_cold_cache", "fill_group"]
+__all__ = ["GROUPS", "cold_groups", "fill_cold_cache", "fill_group", "stop_children"]
 
 log = logging.getLogger(__name__)
+
+_children: list[subprocess.Popen[bytes]] = []  # running now (stop_children ends them)
 
 # group -> the module whose jitted functions it compiles
 GROUPS: dict[str, str] = {
@@ -163,6 +165,7 @@ def fill_cold_cache(
                 stderr=subprocess.PIPE,
             )
             running.append((group, child))
+            _children.append(child)
         group, child = running.pop(0)
         try:
             _, err = child.communicate(timeout=max(1.0, timeout_s - (time.monotonic() - started)))
@@ -171,11 +174,20 @@ def fill_cold_cache(
             child.communicate()
             log.warning("compiling the %s kernels took too long; continuing in-process", group)
             continue
+        finally:
+            if child in _children:
+                _children.remove(child)
         if child.returncode != 0:
             tail = err.decode(errors="replace").strip().splitlines()[-1:] or ["?"]
             log.warning("compiling the %s kernels failed (%s); continuing", group, tail[0])
     log.info("kernels compiled in %.1f s", time.monotonic() - started)
     return cold
+
+
+def stop_children() -> None:
+    """End the compiling children (the gateway is stopping before it finished starting)."""
+    for child in list(_children):
+        child.kill()
 
 
 def _main(argv: list[str]) -> int:

@@ -116,6 +116,10 @@ class Startup:
         with self._lock:
             self._abandoned = True
             gateway, self.gateway = self.gateway, None
+        if gateway is None:  # still building: no compiling child outlives the server
+            from gateway.kernel_cache import stop_children
+
+            stop_children()
         if gateway is not None:
             gateway.__exit__(None, None, None)
 

@@ -42,8 +42,11 @@ def serve(
     settings: GatewaySettings,
     gateway_factory: Callable[[GatewaySettings], Gateway] = Gateway,
     token: str | None = None,
+    *,
+    wait_for_gateway: bool = True,
 ) -> Iterator[Served]:
-    """Run the app under real uvicorn on a free port; yield an httpx client for it."""
+    """Run the app under real uvicorn on a free port; yield an httpx client for it, once the
+    gateway runs (or, ``wait_for_gateway=False``, as soon as REST is up)."""
     app = create_app(settings, gateway_factory)
     config = uvicorn.Config(
         app, host="127.0.0.1", port=settings.http.port, log_level="warning", lifespan="on"
@@ -58,7 +61,7 @@ def serve(
         time.sleep(0.02)
     # The gateway is built on a starter thread (gateway.runtime): wait until it runs.
     startup = app.state.startup
-    while startup is None or startup.wait(timeout=0.05) is None:
+    while wait_for_gateway and (startup is None or startup.wait(timeout=0.05) is None):
         if startup is not None and startup.error is not None:
             server.should_exit = True
             raise RuntimeError(f"the gateway did not start: {startup.error}")

@@ -1,0 +1,126 @@
+"""The views as pure functions, the start-up phase REST shows, and the bridge's dependencies."""
+
+from __future__ import annotations
+
+import ast
+import math
+import threading
+from pathlib import Path
+
+import numpy as np
+from gateway_fakes import FakeBoard
+from gateway_helpers import make_settings, serve, wait_for
+
+from estimator.core import Estimate
+from gateway import models as m
+from gateway import views
+from gateway.commands import CommandCounters
+from gateway.pipeline import Batch
+from gateway.runtime import STARTING_KERNELS
+from gateway.service import Gateway, _f32_deg
+from gateway.settings import GatewaySettings
+from gateway.timesync import ClockEstimate
+
+ROOT = Path(__file__).resolve().parents[2]
+CLOCK = m.ClockInfo(offset_s=1.7e9, drift_ppm=0.0, bins=3)
+
+
+def _batch(gimbal_rad: tuple[float, float, float], euler_deg: tuple[float, float, float]) -> Batch:
+    n = 4
+    t = np.arange(n) / 5000.0
+    estimate = Estimate(
+        t=t,
+        q=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        euler_deg=np.tile(euler_deg, (n, 1)),
+        sigma_deg=np.full((n, 3), 0.1),
+        rate=np.zeros((n, 3)),
+        drift=np.full((n, 3), math.radians(1.0 / 3600.0)),
+    )
+    return Batch(
+        t_board_s=t,
+        gyro=np.zeros((n, 3)),
+        acc=np.zeros((n, 6)),
+        gimbal=np.tile(gimbal_rad, (n, 1)),
+        motor=np.zeros((n, 3)),
+        status=np.zeros(n, dtype=np.uint16),
+        estimate=estimate,
+        clock=ClockEstimate(offset_s=0.0, drift_ppm=0.0, bins=3),
+        arrival_mono=0.0,
+        index=0,
+    )
+
+
+def test_azimuth_is_published_in_plus_minus_180() -> None:
+    # the encoder gives azimuth in [0, 2π): just below 2π is just below zero
+    batch = _batch((0.01, -0.02, 2 * math.pi - 1e-4), (1.0, 2.0, 359.99))
+    servo = views.servo("d", batch, "angle", [], CLOCK)
+    assert math.isclose(servo.gimbal_deg[2], math.degrees(-1e-4), abs_tol=1e-9)
+    assert math.isclose(servo.gimbal_deg[0], math.degrees(0.01), abs_tol=1e-9)
+    attitude = views.attitude("d", batch, CLOCK, "running")
+    assert attitude is not None
+    assert math.isclose(attitude.euler_deg[2], -0.01, abs_tol=1e-9)
+    drift = views.drift("d", batch, CLOCK)
+    assert drift is not None and math.isclose(drift.drift_dph[0], 1.0, rel_tol=1e-9)
+    # tracking error against an azimuth of 179 with the platform at -179: 2°, not 358°
+    commanded = m.Commanded(
+        mode=m.SetpointMode.ANGLE,
+        roll=m.AxisCommand(angle_deg=1.0, rate_dps=0.0, frame=m.AxisFrame.LOCK),
+        pitch=m.AxisCommand(angle_deg=2.0, rate_dps=0.0, frame=m.AxisFrame.LOCK),
+        azimuth=m.AxisCommand(angle_deg=179.0, rate_dps=0.0, frame=m.AxisFrame.LOCK),
+        ttl_s=None,
+        acked=True,
+        t_host=0.0,
+    )
+    turned = attitude.model_copy(update={"euler_deg": (1.0, 2.0, -179.0)})
+    state = views.state("d", turned, drift, servo, commanded)
+    assert state.tracking_error_deg is not None
+    assert np.allclose(state.tracking_error_deg, (0.0, 0.0, -2.0))
+    assert views.state("d", turned, drift, servo, None).tracking_error_deg is None
+
+
+def test_board_parameters_read_as_the_numbers_they_were_set_to() -> None:
+    assert _f32_deg(float(np.float32(math.radians(45.0)))) == 45.0
+    assert _f32_deg(float(np.float32(math.radians(12.5)))) == 12.5
+    assert math.isclose(_f32_deg(3.0), math.degrees(3.0), abs_tol=1e-4)
+
+
+def test_counters_become_dicts_one_way() -> None:
+    counters = CommandCounters(sent=3, acked=2)
+    assert views.counters_dict(counters)["sent"] == 3
+    assert views.counters_dict({"a": 1}) == {"a": 1}
+
+
+def test_rest_answers_while_the_gateway_is_still_starting(tmp_path: Path) -> None:
+    release = threading.Event()
+    board = FakeBoard()
+
+    def slow(settings: GatewaySettings) -> Gateway:  # as a first start compiling kernels
+        release.wait(30)
+        return Gateway(settings, source=(lambda: board, "fake", None), zenoh=False)
+
+    with serve(make_settings(tmp_path), slow, wait_for_gateway=False) as served:
+        c = served.client
+        health = c.get("/health")
+        assert health.status_code == 503
+        assert health.json()["reasons"] == [STARTING_KERNELS]
+        state = c.get("/state")
+        assert state.status_code == 503 and STARTING_KERNELS in state.text
+        release.set()
+        wait_for(lambda: c.get("/health").status_code == 200, timeout=30)
+        assert c.get("/state").json()["attitude"] is not None
+
+
+def test_the_zenoh_bridge_and_the_views_know_no_service() -> None:
+    for name in ("zenoh_bridge", "views", "events"):
+        tree = ast.parse((ROOT / "gateway" / f"{name}.py").read_text())
+        imported = {
+            node.module
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module is not None
+        } | {
+            alias.name
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Import)
+            for alias in node.names
+        }
+        assert not {"gateway.service", "gateway.runtime", "gateway.api"} & imported, name
