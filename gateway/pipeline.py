@@ -53,6 +53,7 @@ __all__ = [
     "QueuedListener",
     "Pipeline",
     "EstimatorLike",
+    "EstimateLike",
     "RateWindow",
     "warm_up_kernels",
 ]
@@ -60,12 +61,35 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
+class EstimateLike(Protocol):
+    """What the gateway reads of an estimate (``estimator.Estimate``), one row per sample of
+    the block: t (M,) s; q (M, 4) platform -> ENU, scalar first; euler_deg and sigma_deg
+    (M, 3); rate (M, 3) rad/s with the drift removed; drift (M, 3) rad/s, platform frame."""
+
+    @property
+    def t(self) -> NDArray[np.float64]: ...
+    @property
+    def q(self) -> NDArray[np.float64]: ...
+    @property
+    def euler_deg(self) -> NDArray[np.float64]: ...
+    @property
+    def sigma_deg(self) -> NDArray[np.float64]: ...
+    @property
+    def rate(self) -> NDArray[np.float64]: ...
+    @property
+    def drift(self) -> NDArray[np.float64]: ...
+
+
 class EstimatorLike(Protocol):
-    """The streaming estimator contract (docs/architecture.md)."""
+    """The streaming estimator contract (docs/architecture.md): ``update`` on each block,
+    ``state`` a word for /health (``running``, ``aligning``, ``diverged``, ...)."""
+
+    @property
+    def state(self) -> str: ...
 
     def update(
         self, t: NDArray[np.float64], gyro: NDArray[np.float64], acc: NDArray[np.float64]
-    ) -> Any: ...
+    ) -> EstimateLike: ...
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -88,7 +112,7 @@ class Batch:
     gimbal: NDArray[np.float64]
     motor: NDArray[np.float64]
     status: NDArray[np.uint16]
-    estimate: Any
+    estimate: EstimateLike | None
     clock: ClockEstimate
     arrival_mono: float
     index: int
@@ -258,7 +282,8 @@ class Pipeline:
     """Reads the link on its own thread and turns bytes into :class:`Batch` es for listeners.
 
     ``estimator_factory(rate_hz)`` builds the estimator; ``reconfigure`` swaps calibration and
-    estimator between two reads (used by PATCH /config). ``on_ack`` receives every Ack.
+    estimator between two reads (used by PATCH /config). ``on_ack`` receives every Ack,
+    ``on_status`` every Status (both on the reader thread: they must not block).
     """
 
     def __init__(
@@ -272,6 +297,7 @@ class Pipeline:
         on_ack: Callable[[Ack], None] | None = None,
         on_param: Callable[[ParamReport], None] | None = None,
         on_connect: Callable[[], None] | None = None,
+        on_status: Callable[[Status], None] | None = None,
     ) -> None:
         self.link = link
         # the jitted twin of the numpy unpacker; board -> host types only (docs/protocol.md §5)
@@ -284,6 +310,7 @@ class Pipeline:
         self._on_ack = on_ack
         self._on_param = on_param
         self._on_connect = on_connect
+        self._on_status = on_status
         self.listeners: list[Listener] = []
         self.raw_listeners: list[RawListener] = []
         self.counters = PipelineCounters()
@@ -443,6 +470,8 @@ class Pipeline:
                     )
                 self.board.status = msg
                 self.counters.statuses += 1
+                if self._on_status is not None:
+                    self._on_status(msg)
                 if msg.sample_rate_hz > 0 and msg.sample_rate_hz != self.sample_rate_hz:
                     # The board samples at another rate: the estimator is tuned per rate.
                     self.sample_rate_hz = float(msg.sample_rate_hz)
