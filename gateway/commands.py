@@ -13,12 +13,13 @@ enqueues. Callers get a ``concurrent.futures.Future``; asyncio code awaits it wi
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future
+from concurrent.futures import Future, InvalidStateError
 from dataclasses import dataclass, field
 
 from gateway.errors import (
@@ -60,6 +61,8 @@ class CommandCounters:
     unmatched_acks: int = 0
     refused: int = 0
     write_errors: int = 0
+    unsendable: int = 0  # commands the encoder or the link refused outright (not retried)
+    sender_errors: int = 0  # unexpected exceptions the sender thread survived
 
     def as_dict(self) -> dict[str, int]:
         return {name: getattr(self, name) for name in self.__slots__}  # type: ignore[attr-defined]
@@ -177,39 +180,62 @@ class CommandSender:
         next_heartbeat = time.monotonic()
         try:
             while True:
-                now = time.monotonic()
-                if now >= next_heartbeat:
-                    self._send_heartbeat(now)
-                    period = 1.0 / self.heartbeat_hz
-                    next_heartbeat += period
-                    if next_heartbeat < now:  # fell behind (suspended): do not burst
-                        next_heartbeat = now + period
-                self._expire(now)
-                wake = min([next_heartbeat] + [p.deadline for p in self._pending.values()])
                 try:
-                    item = self._inbox.get(timeout=max(0.0, wake - time.monotonic()))
-                except queue.Empty:
-                    continue
-                if item is _STOP:
-                    break
-                if isinstance(item, _Pending):
-                    self._send(item)
-                elif isinstance(item, tuple):
-                    self._match(*item)
+                    now = time.monotonic()
+                    if now >= next_heartbeat:
+                        period = 1.0 / self.heartbeat_hz
+                        next_heartbeat += period
+                        if next_heartbeat < now:  # fell behind (suspended): do not burst
+                            next_heartbeat = now + period
+                        self._send_heartbeat(now)
+                    self._expire(now)
+                    wake = min([next_heartbeat] + [p.deadline for p in self._pending.values()])
+                    try:
+                        item = self._inbox.get(timeout=max(0.0, wake - time.monotonic()))
+                    except queue.Empty:
+                        continue
+                    if item is _STOP:
+                        break
+                    if isinstance(item, _Pending):
+                        self._send(item)
+                    elif isinstance(item, tuple):
+                        self._match(*item)
+                except Exception:  # a bug must not end the heartbeat (the board would drop out)
+                    self.counters.sender_errors += 1
+                    if self.counters.sender_errors <= 3 or self.counters.sender_errors % 100 == 0:
+                        log.exception(
+                            "command sender: unexpected error (%d so far); carrying on",
+                            self.counters.sender_errors,
+                        )
+                    time.sleep(0.001)  # never spin on an error that repeats
         finally:
             for pending in self._pending.values():
-                if not pending.future.done():
-                    pending.future.set_exception(CommandFailedError("the gateway is stopping"))
+                _fail(pending.future, CommandFailedError("the gateway is stopping"))
             self._pending.clear()
 
     def _encode_write(self, command: Command) -> int | None:
-        data = self._encoder.encode(command)
+        """Send ``command``; its seq, or ``None`` when the link is down (retried later).
+
+        Anything else that goes wrong (a value the wire cannot carry, a transport's own bug)
+        raises :class:`CommandFailedError`: retrying would only fail the same way.
+        """
+        try:
+            data = self._encoder.encode(command)
+        except Exception as exc:  # EncodeError, or a malformed message object
+            raise CommandFailedError(
+                f"{type(command).__name__} cannot be encoded for the board: {exc}"
+            ) from exc
         seq = self._encoder.last_seq
         try:
             self._write(data)
         except LinkError:
             self.counters.write_errors += 1
             return None
+        except Exception as exc:
+            self.counters.write_errors += 1
+            raise CommandFailedError(
+                f"{type(command).__name__} could not be written to the link: {exc}"
+            ) from exc
         self.counters.sent += 1
         return seq
 
@@ -217,12 +243,20 @@ class CommandSender:
         if pending.attempts:
             self.counters.retries += 1
         pending.attempts += 1
-        seq = self._encode_write(pending.command)
+        if pending.seq is not None:
+            self._pending.pop(pending.seq, None)
+            pending.seq = None
+        try:
+            seq = self._encode_write(pending.command)
+        except CommandFailedError as exc:
+            self.counters.unsendable += 1
+            self.counters.failed += 1
+            log.warning("command not sent: %s", exc)
+            _fail(pending.future, exc)
+            return
         now = time.monotonic()
         pending.sent_at = now
         pending.deadline = now + pending.timeout_s
-        if pending.seq is not None:
-            self._pending.pop(pending.seq, None)
         # A failed write keeps a placeholder key so the deadline still drives the retry.
         pending.seq = seq if seq is not None else -(id(pending))
         self._pending[pending.seq] = pending
@@ -233,8 +267,14 @@ class CommandSender:
         if self._link_up is not None and not self._link_up():
             return  # nobody to keep alive; the board's own timeout takes over
         self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFFFFFFFF
-        seq = self._encode_write(Heartbeat(counter=self._heartbeat_counter))
         self.counters.heartbeats += 1
+        try:
+            seq = self._encode_write(Heartbeat(counter=self._heartbeat_counter))
+        except CommandFailedError as exc:  # the next one is on its way
+            self.counters.unsendable += 1
+            if self.counters.unsendable <= 3:
+                log.warning("heartbeat not sent: %s", exc)
+            return
         if seq is not None:
             self._heartbeats[seq] = now
             if len(self._heartbeats) > 64:  # unanswered ones: forget the oldest
@@ -246,16 +286,17 @@ class CommandSender:
                 pending.retries_left -= 1
                 self._send(pending)
                 continue
-            assert pending.seq is not None
-            self._pending.pop(pending.seq, None)
+            if pending.seq is not None:
+                self._pending.pop(pending.seq, None)
             self.counters.failed += 1
             log.warning(
                 "command %s failed: no ack after %d attempts", pending.command, pending.attempts
             )
-            pending.future.set_exception(
+            _fail(
+                pending.future,
                 CommandTimeoutError(
                     f"{type(pending.command).__name__}: no ack after {pending.attempts} attempts"
-                )
+                ),
             )
 
     def _match(self, ack: Ack, received: float) -> None:
@@ -270,16 +311,20 @@ class CommandSender:
             return
         if ack.ok:
             self.counters.acked += 1
-            pending.future.set_result(
-                CommandOutcome(pending.command, pending.attempts, ack, received - pending.sent_at)
+            outcome = CommandOutcome(
+                pending.command, pending.attempts, ack, received - pending.sent_at
             )
+            # A caller may have cancelled it (a REST client that went away).
+            with contextlib.suppress(InvalidStateError):
+                pending.future.set_result(outcome)
         else:
             self.counters.nacked += 1
             reason = ack.reason.name if isinstance(ack.reason, NackReason) else str(ack.reason)
-            pending.future.set_exception(
+            _fail(
+                pending.future,
                 CommandRejectedError(
                     f"{type(pending.command).__name__} refused by the board: {reason}"
-                )
+                ),
             )
 
     def __repr__(self) -> str:
@@ -288,3 +333,9 @@ class CommandSender:
             f"CommandSender(in_flight={self.in_flight}, sent={c.sent}, acked={c.acked}, "
             f"retries={c.retries}, failed={c.failed}, heartbeats={c.heartbeats})"
         )
+
+
+def _fail(future: Future[CommandOutcome], exc: BaseException) -> None:
+    """Fail ``future`` unless it is already done (cancelled by a caller that went away)."""
+    with contextlib.suppress(InvalidStateError):
+        future.set_exception(exc)

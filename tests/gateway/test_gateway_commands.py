@@ -9,7 +9,12 @@ import pytest
 from gateway_fakes import FakeBoard
 
 from gateway.commands import CommandSender
-from gateway.errors import CommandRejectedError, CommandTimeoutError, LinkLostError
+from gateway.errors import (
+    CommandFailedError,
+    CommandRejectedError,
+    CommandTimeoutError,
+    LinkLostError,
+)
 from protocol import Decoder, ModeAction, ModeCommand, Setpoint, SetpointMode
 from protocol.messages import Ack, AckResult, Heartbeat, NackReason
 
@@ -123,3 +128,63 @@ def test_fake_board_acks_through_real_bytes() -> None:
     finally:
         stop.set()
         t.join()
+
+
+def _beats(wire: Wire) -> int:
+    return sum(isinstance(m, Heartbeat) for m in wire.received)
+
+
+def test_a_command_the_wire_cannot_carry_fails_and_the_heartbeat_goes_on() -> None:
+    # ttl 66 s does not fit the u16 of milliseconds: the encoder refuses it.
+    wire = Wire("ack")
+    with _sender(wire, heartbeat_hz=50.0) as sender:
+        future = sender.submit(Setpoint(SetpointMode.NEUTRAL, ttl_ms=66_000))
+        with pytest.raises(CommandFailedError, match="cannot be encoded"):
+            future.result(timeout=2)
+        before = _beats(wire)
+        time.sleep(0.3)
+        assert _beats(wire) >= before + 5  # still beating
+        assert sender.submit(ModeCommand(ModeAction.ARM)).result(timeout=2).attempts == 1
+    assert sender.counters.unsendable == 1 and sender.counters.failed == 1
+
+
+def test_the_sender_survives_a_write_that_raises_anything() -> None:
+    class Broken(Wire):
+        def write(self, data: bytes) -> None:
+            if any(isinstance(m, ModeCommand) for m in Decoder().feed(data)):
+                raise RuntimeError("driver bug")
+            super().write(data)
+
+    wire = Broken("ack")
+    with _sender(wire, heartbeat_hz=50.0) as sender:
+        with pytest.raises(CommandFailedError, match="driver bug"):
+            sender.submit(ModeCommand(ModeAction.ARM)).result(timeout=2)
+        before = _beats(wire)
+        time.sleep(0.3)
+        assert _beats(wire) >= before + 5
+        assert sender.submit(Setpoint(SetpointMode.NEUTRAL)).result(timeout=2).ack.ok
+
+
+def test_an_ack_for_a_cancelled_command_does_not_end_the_sender() -> None:
+    # A REST client that goes away cancels its future; the board's ack comes anyway.
+    wire = Wire("silent")
+    with _sender(wire, ack_timeout_s=5.0, heartbeat_hz=50.0) as sender:
+        future = sender.submit(ModeCommand(ModeAction.ARM))
+        sent = wait_until(lambda: wire.commands())
+        assert future.cancel()
+        sender.on_ack(Ack(command_type=0x86, command_seq=sent[0].seq))  # type: ignore[attr-defined]
+        time.sleep(0.1)
+        wire.answer = "ack"
+        assert sender.submit(ModeCommand(ModeAction.DISARM)).result(timeout=2).attempts == 1
+        before = _beats(wire)
+        time.sleep(0.3)
+        assert _beats(wire) >= before + 5
+    assert sender.counters.sender_errors == 0
+
+
+def wait_until(predicate, timeout: float = 2.0):  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not (value := predicate()):
+        assert time.monotonic() < deadline, "condition not met"
+        time.sleep(0.01)
+    return value
