@@ -9,13 +9,18 @@ platform to reference (ENU).
 
 from __future__ import annotations
 
+import math
 from enum import StrEnum
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from protocol.wire import MICRO
+
 __all__ = [
     "AXES",
+    "WIRE_MAX_TTL_S",
+    "WIRE_MAX_TARGET_DEG",
     "Vec3",
     "ClockInfo",
     "Attitude",
@@ -40,6 +45,12 @@ __all__ = [
 
 AXES = ("roll", "pitch", "azimuth")
 Vec3 = tuple[float, float, float]
+
+# What the SETPOINT frame can carry (docs/protocol.md): ttl_ms is a u16 of milliseconds, each
+# target an i32 of µrad or µrad/s. The API accepts exactly these ranges, so nothing it accepts
+# can fail to encode. The target bound is rounded down to 1 mdeg to stay inside the i32.
+WIRE_MAX_TTL_S = 0xFFFF / 1000.0
+WIRE_MAX_TARGET_DEG = math.floor(math.degrees(0x7FFFFFFF / MICRO) * 1000.0) / 1000.0
 
 
 class _Model(BaseModel):
@@ -138,8 +149,18 @@ class AxisFrame(StrEnum):
 class AxisTarget(_Model):
     """One axis of a setpoint; an absent field keeps the value commanded before."""
 
-    angle_deg: float | None = Field(default=None, description="target angle (mode angle)")
-    rate_dps: float | None = Field(default=None, description="target rate (mode rate)")
+    angle_deg: float | None = Field(
+        default=None,
+        ge=-WIRE_MAX_TARGET_DEG,
+        le=WIRE_MAX_TARGET_DEG,
+        description="target angle (mode angle); the configured limits narrow it further",
+    )
+    rate_dps: float | None = Field(
+        default=None,
+        ge=-WIRE_MAX_TARGET_DEG,
+        le=WIRE_MAX_TARGET_DEG,
+        description="target rate (mode rate); the configured limits narrow it further",
+    )
     frame: AxisFrame | None = Field(default=None, description="lock (stabilised) or follow (base)")
 
 
@@ -151,7 +172,11 @@ class SetpointRequest(_Model):
     pitch: AxisTarget | None = None
     azimuth: AxisTarget | None = None
     ttl_s: float | None = Field(
-        default=None, gt=0, le=3600, description="go to neutral unless refreshed within this time"
+        default=None,
+        gt=0,
+        le=WIRE_MAX_TTL_S,
+        description="go to neutral unless refreshed within this time (the wire's u16 ms: "
+        "at most 65.535 s; stream setpoints to hold one longer)",
     )
 
 
@@ -223,7 +248,7 @@ class Capabilities(_Model):
     frames: list[AxisFrame]
     actions: list[ModeAction]
     sample_rate_hz: float
-    max_ttl_s: float = 3600.0
+    max_ttl_s: float = WIRE_MAX_TTL_S
 
 
 class ErrorBody(_Model):

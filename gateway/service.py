@@ -60,6 +60,9 @@ _WIRE_ACTION = {
     m.ModeAction.EMERGENCY_STOP: WireModeAction.EMERGENCY_STOP,
     m.ModeAction.CLEAR_FAULTS: WireModeAction.CLEAR_FAULTS,
 }
+# An estimator this far behind the telemetry is failing (a block is 10 ms by default).
+ESTIMATE_LAG_S = 2.0
+_ESTIMATE_FIELDS = ("q", "euler_deg", "sigma_deg", "rate", "drift")
 # Default frames, as gimbal users expect: roll and pitch held level, azimuth follows the base.
 _DEFAULT_FRAMES = (m.AxisFrame.LOCK, m.AxisFrame.LOCK, m.AxisFrame.FOLLOW)
 
@@ -448,8 +451,8 @@ class Gateway:
 
     def attitude(self, batch: Batch | None = None) -> m.Attitude | None:
         batch = batch or self.pipeline.latest_estimated
-        if batch is None or batch.estimate is None:
-            return None
+        if batch is None or batch.estimate is None or not _finite_estimate(batch.estimate):
+            return None  # a failing estimator (health says so) is no attitude, never a 500
         e = batch.estimate
         if len(e.t) == 0:
             return None
@@ -469,7 +472,7 @@ class Gateway:
 
     def drift(self, batch: Batch | None = None) -> m.Drift | None:
         batch = batch or self.pipeline.latest_estimated
-        if batch is None or batch.estimate is None:
+        if batch is None or batch.estimate is None or not _finite_estimate(batch.estimate):
             return None
         d = np.degrees(np.asarray(batch.estimate.drift, dtype=np.float64).reshape(-1, 3)[-1])
         return m.Drift(
@@ -550,6 +553,11 @@ class Gateway:
         est_state = str(getattr(p.estimator, "state", "running"))
         if est_state.lower() in ("failed", "diverged"):
             reasons.append(f"estimator {est_state}")
+        failing = self._estimator_problem()
+        if failing:
+            reasons.append(failing)
+        if self.zenoh is not None and self.zenoh.waiting_for:
+            reasons.append(self.zenoh.waiting_for)
         return m.Health(
             device=self.device,
             ok=not reasons,
@@ -566,6 +574,21 @@ class Gateway:
             zenoh=self.zenoh is not None,
             clock=self.clock_info(),
         )
+
+    def _estimator_problem(self) -> str | None:
+        """Why the estimator gives nothing usable while telemetry flows, or ``None``."""
+        p = self.pipeline
+        latest, estimated = p.latest, p.latest_estimated
+        errors = p.counters.estimator_errors
+        if estimated is not None and estimated.estimate is not None:
+            if not _finite_estimate(estimated.estimate):
+                return "estimator failing: its output is not finite (check the calibration)"
+            lag = latest.arrival_mono - estimated.arrival_mono if latest is not None else 0.0
+            if lag > ESTIMATE_LAG_S:
+                return f"estimator failing: no estimate for {lag:.1f} s ({errors} errors, see log)"
+        elif latest is not None and errors:
+            return f"estimator failing: no estimate yet ({errors} errors, see the log)"
+        return None
 
     def stats(self) -> m.Stats:
         p = self.pipeline
@@ -610,6 +633,15 @@ class Gateway:
 
     def __repr__(self) -> str:
         return f"Gateway(device={self.device!r}, link={self.link!r}, sender={self.sender!r})"
+
+
+def _finite_estimate(estimate: Any) -> bool:
+    """Whether an estimate is usable: samples, all finite (attitude, sigma, rate, drift)."""
+    try:
+        arrays = [np.asarray(getattr(estimate, k), dtype=np.float64) for k in _ESTIMATE_FIELDS]
+        return len(estimate.t) > 0 and all(bool(np.all(np.isfinite(a))) for a in arrays)
+    except (AttributeError, TypeError, ValueError):
+        return False
 
 
 def _public_counters(stats: Any) -> dict[str, Any]:

@@ -10,9 +10,13 @@ This module reads and writes files only when asked; it opens no port and no sock
 
 from __future__ import annotations
 
+import difflib
+import json
 import math
 import os
+import re
 import tomllib
+import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -26,7 +30,10 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
+from gateway.models import WIRE_MAX_TARGET_DEG
+
 __all__ = [
+    "LOG_LEVELS",
     "DEFAULT_CONFIG_FILE",
     "DEFAULT_ZENOH_ENDPOINT",
     "RUNTIME_SECTIONS",
@@ -44,11 +51,18 @@ __all__ = [
     "LimitSettings",
     "HealthSettings",
     "load_settings",
+    "config_file_path",
+    "config_file_problem",
+    "environment_problems",
+    "endpoint_problem",
+    "check_calibration",
     "parse_host_port",
     "write_toml",
     "persist_sections",
 ]
 
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+MAX_LEVER_ARM_M = 10.0
 DEFAULT_CONFIG_FILE = Path("stabplat.toml")
 DEFAULT_ZENOH_ENDPOINT = "tcp/127.0.0.1:7447"
 CONFIG_FILE_ENV = "STABPLAT_CONFIG_FILE"
@@ -122,6 +136,15 @@ class ZenohSettings(_Section):
         default=False, description="multicast scouting (off: loopback only)"
     )
 
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, v: list[str]) -> list[str]:
+        for endpoint in v:
+            problem = endpoint_problem(endpoint)
+            if problem:
+                raise ValueError(problem)
+        return v
+
 
 class HttpSettings(_Section):
     host: str = Field(default="127.0.0.1", description="REST bind address")
@@ -165,8 +188,10 @@ class GeometrySettings(_Section):
     @field_validator("lever_arm_m")
     @classmethod
     def _positive(cls, v: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
-        if v is not None and not all(x > 0 and math.isfinite(x) for x in v):
-            raise ValueError("every lever arm must be a positive finite distance in metres")
+        if v is not None and not all(0 < x <= MAX_LEVER_ARM_M for x in v):
+            raise ValueError(
+                f"every lever arm must be a distance in metres in (0, {MAX_LEVER_ARM_M:g}]"
+            )
         return v
 
 
@@ -183,9 +208,10 @@ class CommandSettings(_Section):
 
 
 class AxisLimits(_Section):
-    min_deg: float
-    max_deg: float
-    max_rate_dps: float = Field(gt=0)
+    # Never wider than a SETPOINT frame can carry (gateway.models.WIRE_MAX_TARGET_DEG).
+    min_deg: float = Field(ge=-WIRE_MAX_TARGET_DEG, le=WIRE_MAX_TARGET_DEG)
+    max_deg: float = Field(ge=-WIRE_MAX_TARGET_DEG, le=WIRE_MAX_TARGET_DEG)
+    max_rate_dps: float = Field(gt=0, le=WIRE_MAX_TARGET_DEG)
 
     @model_validator(mode="after")
     def _ordered(self) -> AxisLimits:
@@ -232,6 +258,14 @@ class GatewaySettings(BaseSettings):
     )
     config_file: Path = Field(default=DEFAULT_CONFIG_FILE, description="TOML file read and written")
     log_level: str = Field(default="INFO", description="logging level")
+
+    @field_validator("log_level")
+    @classmethod
+    def _log_level(cls, v: str) -> str:
+        if v.upper() not in LOG_LEVELS:
+            raise ValueError(f"unknown log level {v!r}; choose from {', '.join(LOG_LEVELS)}")
+        return v.upper()
+
     serial: SerialSettings = Field(default_factory=SerialSettings)
     simulator: SimulatorSettings = Field(default_factory=SimulatorSettings)
     record: RecordSettings = Field(default_factory=RecordSettings)
@@ -251,7 +285,8 @@ class GatewaySettings(BaseSettings):
         if v is not None:
             from protocol.calibration import Calibration
 
-            Calibration.from_dict(v)  # CalibrationError is a ValueError: reported as invalid
+            # CalibrationError is a ValueError: reported as invalid
+            check_calibration(Calibration.from_dict(v).to_dict())
         return v
 
     commands: CommandSettings = Field(default_factory=CommandSettings)
@@ -292,10 +327,8 @@ class GatewaySettings(BaseSettings):
         init_kwargs = (
             init_settings.init_kwargs if isinstance(init_settings, InitSettingsSource) else {}
         )
-        path = (
-            init_kwargs.get("config_file") or os.environ.get(CONFIG_FILE_ENV) or DEFAULT_CONFIG_FILE
-        )
-        toml = TomlConfigSettingsSource(settings_cls, toml_file=Path(path))
+        path, _ = config_file_path(init_kwargs)
+        toml = TomlConfigSettingsSource(settings_cls, toml_file=path)
         return (init_settings, env_settings, toml)
 
 
@@ -316,13 +349,178 @@ def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]
     return out
 
 
-def load_settings(cli: Mapping[str, Any] | None = None) -> GatewaySettings:
+def config_file_path(
+    cli: Mapping[str, Any] | None = None, environ: Mapping[str, str] | None = None
+) -> tuple[Path, bool]:
+    """The TOML file the settings are read from, and whether it was named explicitly."""
+    env = os.environ if environ is None else environ
+    named = (cli or {}).get("config_file") or env.get(CONFIG_FILE_ENV)
+    return (Path(named), True) if named else (DEFAULT_CONFIG_FILE, False)
+
+
+def config_file_problem(path: Path, *, must_exist: bool) -> str | None:
+    """Why the TOML file at ``path`` cannot be used (one line), or ``None``.
+
+    A missing file is fine unless it was named explicitly (``must_exist``): a typo in
+    ``--config`` must not silently run on defaults.
+    """
+    if path.is_dir():
+        return f"config file {path} is a directory, not a TOML file"
+    if not path.exists():
+        if must_exist:
+            return f"config file {path} not found (create it, even empty, or leave out --config)"
+        return None
+    try:
+        with path.open("rb") as fh:
+            tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        return f"config file {path} is not valid TOML: {exc}"
+    except RecursionError:
+        return f"config file {path} is nested too deeply to read"
+    except UnicodeDecodeError as exc:
+        return f"config file {path} is not UTF-8 text: {exc.reason} at byte {exc.start}"
+    except OSError as exc:
+        return f"cannot read config file {path}: {exc.strerror or exc}"
+    return None
+
+
+def load_settings(
+    cli: Mapping[str, Any] | None = None, *, require_config_file: bool = False
+) -> GatewaySettings:
     """Settings from every source; ``cli`` holds the flags given (nested dicts per section).
 
     pydantic-settings merges the sources section by section, so ``--baud`` does not reset a
-    port named in the TOML file.
+    port named in the TOML file. A config file that cannot be read raises ``ValueError`` with
+    one line naming it; ``require_config_file`` makes a missing, explicitly named file an error
+    too (``stabplat run`` sets it).
     """
+    path, explicit = config_file_path(cli)
+    problem = config_file_problem(path, must_exist=require_config_file and explicit)
+    if problem:
+        raise ValueError(problem)
     return GatewaySettings(**dict(cli or {}))
+
+
+# --- checks with a message a user can act on --------------------------------------------------
+
+# Protocols whose address is HOST:PORT (docs: zenoh.io "endpoints").
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_ENDPOINT = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>[^?#]+)(?:\?[^#]*)?(?:#.*)?$")
+_ENDPOINT_EXAMPLE = "expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447 or tcp/[::1]:7447"
+
+
+def endpoint_problem(endpoint: str) -> str | None:
+    """Why ``endpoint`` is not a Zenoh endpoint (one line), or ``None``. Syntax only."""
+    match = _ENDPOINT.match(endpoint)
+    if match is None:
+        return f"bad Zenoh endpoint {endpoint!r}: {_ENDPOINT_EXAMPLE}"
+    if match["proto"] in _IP_PROTOCOLS:
+        host, sep, port = match["addr"].rpartition(":")
+        if not sep or not host or not port.isdigit() or int(port) > 65535:
+            return f"bad Zenoh endpoint {endpoint!r}: {match['proto']} needs HOST:PORT, " + (
+                _ENDPOINT_EXAMPLE.removeprefix("expected PROTOCOL/ADDRESS, ")
+            )
+    return None
+
+
+def check_calibration(data: Mapping[str, Any]) -> None:
+    """Refuse a calibration no real sensor has (``ValueError`` naming the field).
+
+    ``data`` is the complete ``Calibration.to_dict`` form. The bounds are wide (scales within
+    a factor of ten of nominal, biases inside the ADC's range, misalignment entries within ±2)
+    and only keep out values that make the estimator's arithmetic overflow.
+    """
+    from protocol import raw
+    from protocol.calibration import ACC_NOMINAL_SCALE, GYRO_NOMINAL_SCALE
+
+    def check(name: str, values: Any, lo: float, hi: float, unit: str, *, magnitude: bool) -> None:
+        flat = (
+            [v for row in values for v in row]
+            if values and isinstance(values[0], list)
+            else (list(values))
+        )
+        for i, v in enumerate(flat):
+            x = abs(v) if magnitude else v
+            if not (math.isfinite(x) and lo <= x <= hi):
+                what = "a magnitude" if magnitude else "a value"
+                raise ValueError(
+                    f"calibration.{name}[{i}] = {v:g} is not plausible: expected {what} in "
+                    f"[{lo:g}, {hi:g}] {unit}"
+                )
+
+    gyro, acc = data["gyro"], data["acc"]
+    g0, a0 = GYRO_NOMINAL_SCALE, ACC_NOMINAL_SCALE
+    check("gyro.scale", gyro["scale"], g0 / 10, g0 * 10, "rad/s per code", magnitude=True)
+    check("gyro.bias", gyro["bias"], 0.0, raw.ADC_MAX_CODE, "codes", magnitude=False)
+    check("gyro.misalignment", gyro["misalignment"], 0.0, 2.0, "", magnitude=True)
+    check("acc.scale", acc["scale"], a0 / 10, a0 * 10, "m/s² per code", magnitude=True)
+    check("acc.bias", acc["bias"], 0.0, raw.ADC_MAX_CODE, "codes", magnitude=False)
+    check("acc.misalignment", acc["misalignment"], 0.0, 2.0, "", magnitude=True)
+    counts = raw.ENCODER_COUNTS_PER_REV
+    check("encoder.offset", data["encoder"]["offset"], 0.0, counts, "counts", magnitude=True)
+    check("lever_arm_m", data["lever_arm_m"], 1e-3, MAX_LEVER_ARM_M, "m", magnitude=False)
+
+
+def _is_structured(annotation: Any) -> bool:
+    """A field pydantic-settings reads from the environment as JSON (list, tuple, dict, model)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return True
+    origin = typing.get_origin(annotation)
+    if origin in (list, tuple, dict, set):
+        return True
+    return any(_is_structured(a) for a in typing.get_args(annotation) if a is not type(None))
+
+
+def _env_fields(model: type[BaseModel], prefix: str) -> dict[str, bool]:
+    """Every environment name the settings read, mapped to "its value is JSON"."""
+    out: dict[str, bool] = {}
+    for name, field in model.model_fields.items():
+        env = f"{prefix}{name.upper()}"
+        annotation = field.annotation
+        out[env] = _is_structured(annotation)
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            out.update(_env_fields(annotation, env + "__"))
+    return out
+
+
+_JSON_EXAMPLES = {
+    "STABPLAT_ZENOH__CONNECT": "'[\"tcp/10.0.0.2:7447\"]'",
+    "STABPLAT_ZENOH__LISTEN": "'[\"tcp/0.0.0.0:7447\"]'",
+    "STABPLAT_GEOMETRY__LEVER_ARM_M": "'[0.1, 0.1, 0.1]'",
+}
+
+
+def environment_problems(environ: Mapping[str, str] | None = None) -> tuple[list[str], list[str]]:
+    """``(errors, warnings)`` about the ``STABPLAT_*`` variables, one line each.
+
+    An error: a variable whose value must be JSON (a list, a table) and is not; it names the
+    variable and the form expected. A warning: a ``STABPLAT_*`` variable no setting reads (a
+    misspelling, most likely), with the closest known name.
+    """
+    env = os.environ if environ is None else environ
+    known = _env_fields(GatewaySettings, "STABPLAT_")
+    errors: list[str] = []
+    warnings: list[str] = []
+    for name in sorted(env):
+        if not name.upper().startswith("STABPLAT_"):
+            continue
+        key = name.upper()
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+            hint = f"; did you mean {close[0]}?" if close else ""
+            warnings.append(f"environment variable {name} is not a stabplat setting{hint}")
+            continue
+        if known[key]:
+            try:
+                json.loads(env[name])
+            except ValueError as exc:
+                example = _JSON_EXAMPLES.get(key, "JSON, e.g. '[...]' or '{...}'")
+                shown = env[name] if len(env[name]) <= 80 else env[name][:79] + "…"
+                errors.append(
+                    f"{name} must be JSON ({exc.args[0].split(':')[0]}): got {shown!r}; "
+                    f"expected e.g. {name}={example}"
+                )
+    return errors, warnings
 
 
 def parse_host_port(text: str) -> tuple[str, int]:

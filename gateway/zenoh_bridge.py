@@ -49,6 +49,7 @@ __all__ = ["ZenohBridge", "zenoh_config", "KEYS", "JSON_ENCODING"]
 log = logging.getLogger(__name__)
 
 JSON_ENCODING = "application/json"
+CLIENT_ATTEMPT_MS = 1000  # one attempt to reach the router in client mode (then retried)
 # key -> (encoding, congestion control)
 KEYS: dict[str, tuple[str, zenoh.CongestionControl]] = {
     "attitude": (JSON_ENCODING, zenoh.CongestionControl.DROP),
@@ -129,12 +130,63 @@ class ZenohBridge:
         self._drift_every = _Every(pub.drift_hz)
         self._stop = threading.Event()
         self._periodic: threading.Thread | None = None
+        # Client mode opens the session on this thread; until then, what health reports.
+        self._opener: threading.Thread | None = None
+        self._opening = threading.Lock()
+        self.waiting_for: str | None = None
 
     # --- lifecycle --------------------------------------------------------------------------
 
     def __enter__(self) -> ZenohBridge:
         settings = self.gateway.settings.zenoh
+        if settings.mode == "client":
+            # A client's zenoh.open waits for a router (for ever with connect/timeout_ms -1),
+            # holding up REST and the signal handlers: open it on a thread instead, one
+            # bounded attempt at a time, and say in /health what it waits for.
+            self.waiting_for = "waiting for the Zenoh router at " + (
+                ", ".join(settings.connect) or "(the config file's endpoints)"
+            )
+            self._opener = threading.Thread(
+                target=self._open_when_reachable, name="stabplat-zenoh-open", daemon=True
+            )
+            self._opener.start()
+            return self
         self._session = zenoh.open(zenoh_config(settings))
+        self._start()
+        return self
+
+    def _open_when_reachable(self) -> None:
+        settings = self.gateway.settings.zenoh
+        delay_s, said = 0.5, False
+        while not self._stop.is_set():
+            config = zenoh_config(settings)
+            config.insert_json5("connect/timeout_ms", str(CLIENT_ATTEMPT_MS))
+            try:
+                session = zenoh.open(config)
+            except Exception as exc:  # zenoh.ZError: no router answered within the attempt
+                if not said:
+                    log.warning("%s (%s); retrying", self.waiting_for, _first_line(exc))
+                    said = True
+                self._stop.wait(delay_s)
+                delay_s = min(delay_s * 2.0, 5.0)
+                continue
+            with self._opening:
+                if self._stop.is_set():  # stopped while the attempt was under way
+                    session.close()
+                    return
+                self._session = session
+                try:
+                    self._start()
+                except Exception:  # _start closed the session
+                    self._session = None
+                    log.exception("declaring the Zenoh keys failed")
+                    return
+                self.waiting_for = None
+            return
+
+    def _start(self) -> None:
+        settings = self.gateway.settings.zenoh
+        assert self._session is not None
         try:
             self._declare()
         except Exception:
@@ -158,10 +210,15 @@ class ZenohBridge:
             ", ".join(settings.connect) or "-",
             self.prefix,
         )
-        return self
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
+        if self._opener is not None:
+            self._opener.join(timeout=CLIENT_ATTEMPT_MS / 1000 + 0.5)
+        with self._opening:  # the opener either finished or will close its own session
+            self._close()
+
+    def _close(self) -> None:
         if self._periodic is not None:
             self._periodic.join(timeout=2.0)
         self.listener.stop()
@@ -332,6 +389,11 @@ class ZenohBridge:
 
     def __repr__(self) -> str:
         return f"ZenohBridge(prefix={self.prefix!r}, dropped={self.listener.dropped})"
+
+
+def _first_line(exc: BaseException) -> str:
+    """A Zenoh error's message without the Rust source location it ends with."""
+    return str(exc).split(" at /", 1)[0].strip() or type(exc).__name__
 
 
 _ = (np, DEFAULT_ZENOH_ENDPOINT)
