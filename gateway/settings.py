@@ -490,17 +490,21 @@ _JSON_EXAMPLES = {
 }
 
 
-def environment_problems(environ: Mapping[str, str] | None = None) -> tuple[list[str], list[str]]:
-    """``(errors, warnings)`` about the ``STABPLAT_*`` variables, one line each.
+def environment_problems(
+    environ: Mapping[str, str] | None = None,
+) -> tuple[list[str], dict[str, str]]:
+    """``(errors, unknown)`` about the ``STABPLAT_*`` variables, one line each.
 
     An error: a variable whose value must be JSON (a list, a table) and is not; it names the
-    variable and the form expected. A warning: a ``STABPLAT_*`` variable no setting reads (a
-    misspelling, most likely), with the closest known name.
+    variable and the form expected. ``unknown``: variable name -> warning, for each
+    ``STABPLAT_*`` variable no setting reads (a misspelling, most likely), with the closest
+    known name. (Inside a section, pydantic refuses such a name as an extra input; at the top
+    level it is ignored, so the warning is all the user gets.)
     """
     env = os.environ if environ is None else environ
     known = _env_fields(GatewaySettings, "STABPLAT_")
     errors: list[str] = []
-    warnings: list[str] = []
+    unknown: dict[str, str] = {}
     for name in sorted(env):
         if not name.upper().startswith("STABPLAT_"):
             continue
@@ -508,7 +512,7 @@ def environment_problems(environ: Mapping[str, str] | None = None) -> tuple[list
         if key not in known:
             close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
             hint = f"; did you mean {close[0]}?" if close else ""
-            warnings.append(f"environment variable {name} is not a stabplat setting{hint}")
+            unknown[key] = f"environment variable {name} is not a stabplat setting{hint}"
             continue
         if known[key]:
             try:
@@ -520,7 +524,7 @@ def environment_problems(environ: Mapping[str, str] | None = None) -> tuple[list
                     f"{name} must be JSON ({exc.args[0].split(':')[0]}): got {shown!r}; "
                     f"expected e.g. {name}={example}"
                 )
-    return errors, warnings
+    return errors, unknown
 
 
 def parse_host_port(text: str) -> tuple[str, int]:

@@ -213,8 +213,8 @@ class ZenohBridge:
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
-        if self._opener is not None:
-            self._opener.join(timeout=CLIENT_ATTEMPT_MS / 1000 + 0.5)
+        if self._opener is not None:  # an attempt under way closes its own session
+            self._opener.join(timeout=0.2)
         with self._opening:  # the opener either finished or will close its own session
             self._close()
 
