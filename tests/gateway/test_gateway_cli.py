@@ -7,6 +7,7 @@ without a traceback. Each mistake a user makes is one line on stderr naming the 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -139,10 +140,8 @@ def test_a_double_ctrl_c_with_a_command_in_flight_exits_0_without_a_traceback(
 
 
 def _post_quietly(url: str, body: dict[str, str]) -> None:
-    try:
+    with contextlib.suppress(httpx.HTTPError):  # the server goes away mid-request, on purpose
         httpx.post(url, json=body, timeout=60)
-    except httpx.HTTPError:
-        pass  # the server went away mid-request: what the test does on purpose
 
 
 def test_make_run_stops_without_a_make_error(tmp_path: Path) -> None:
