@@ -26,7 +26,7 @@ from typing import Any
 __all__ = ["register", "cli_overrides", "run", "STOP_WITHIN_S"]
 
 STOP_WITHIN_S = 2.5  # a requested stop ends the process within this (seconds)
-GRACEFUL_S = 1.0  # of which open requests may take this long
+GRACEFUL_S = 1  # of which open requests may take this long (uvicorn takes whole seconds)
 
 
 def register(subparsers: Any) -> None:
@@ -44,7 +44,8 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--port",
-        help="serial port, pyserial URL (socket://host:port), or replay:FILE[?speed=X] to play "
+        help="serial port (a pattern such as '/dev/ttyUSB*' is matched again on every "
+        "reconnect), pyserial URL (socket://host:port), or replay:FILE[?speed=X] to play "
         "a recording (speed 1: recorded time, 0: as fast as possible)",
     )
     parser.add_argument("--baud", type=int, help="baud rate (default 2000000, 8N1)")

@@ -14,6 +14,7 @@ This module must never decode frames; the pipeline does that with the sans-I/O d
 from __future__ import annotations
 
 import contextlib
+import glob
 import logging
 import os
 import select
@@ -34,6 +35,8 @@ __all__ = [
     "Link",
     "LinkStatus",
     "open_serial",
+    "resolve_port",
+    "is_port_glob",
 ]
 
 log = logging.getLogger(__name__)
@@ -173,11 +176,52 @@ class SimulatorTransport:
         return f"SimulatorTransport({self._link!r})"
 
 
+PORT_GLOB_CHARS = "*?["
+
+
+def is_port_glob(port: str) -> bool:
+    """Whether ``port`` is a pattern (``/dev/ttyUSB*``) rather than one device or a URL."""
+    return "://" not in port and any(c in port for c in PORT_GLOB_CHARS)
+
+
+def resolve_port(port: str) -> list[str]:
+    """The devices ``port`` names now, in the order they are tried.
+
+    A pattern gives its matches, sorted; anything else gives itself. A stable name such as
+    ``/dev/serial/by-id/usb-FTDI_...`` is a symlink udev points at whichever ``ttyUSBn`` the
+    adapter got this time: opening the name follows it, so it needs nothing here.
+    """
+    if not is_port_glob(port):
+        return [port]
+    return sorted(glob.glob(os.path.expanduser(port)))
+
+
 def open_serial(port: str, baud: int, exclusive: bool) -> Callable[[], Transport]:
-    """A factory opening ``port`` each time it is called (the link calls it to reconnect)."""
+    """A factory opening ``port`` each time it is called (the link calls it to reconnect).
+
+    ``port`` is resolved again on every call, so a device that comes back under another name
+    (``/dev/ttyUSB0`` -> ``/dev/ttyUSB1``) is found by a pattern that matches both; of several
+    matches the first that opens is used (an exclusively opened one is skipped).
+    """
+    last_opened: list[str] = []
 
     def factory() -> Transport:
-        return SerialTransport(port, baud, exclusive=exclusive)
+        candidates = resolve_port(port)
+        if not candidates:
+            raise LinkOpenError(f"no device matches {port}")
+        problems: list[str] = []
+        for path in candidates:
+            try:
+                transport = SerialTransport(path, baud, exclusive=exclusive)
+            except LinkOpenError as exc:
+                problems.append(str(exc))
+                continue
+            real = os.path.realpath(path)
+            if real != path and last_opened[-1:] != [real]:
+                log.info("port %s is %s now", port if path == port else f"{port} -> {path}", real)
+            last_opened[:] = [real]
+            return transport
+        raise LinkOpenError("; ".join(problems))
 
     return factory
 
