@@ -217,8 +217,8 @@ def open_serial(port: str, baud: int, exclusive: bool) -> Callable[[], Transport
                 problems.append(str(exc))
                 continue
             real = os.path.realpath(path)
-            if real != path and last_opened[-1:] != [real]:
-                log.info("port %s is %s now", port if path == port else f"{port} -> {path}", real)
+            if (path != port or real != path) and last_opened != [real]:
+                log.info("port %s: opened %s", port, path if real == path else f"{path} ({real})")
             last_opened[:] = [real]
             return transport
         raise LinkOpenError("; ".join(problems))
