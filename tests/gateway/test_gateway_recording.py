@@ -186,21 +186,22 @@ def test_missing_or_malformed_recordings_get_a_clear_error_not_a_crash(tmp_path:
         parse_replay_port("replay:x.stabrec?speed=fast")
     with pytest.raises(ValueError, match="unknown option"):
         parse_replay_port("replay:x.stabrec?loop=1")
-    # the command line says so and exits 2 before starting anything
+    # the command line says so (one line on stderr) and exits 2 before starting anything
+    (tmp_path / "s.toml").touch()  # a --config file must exist
     result = subprocess.run(
         [sys.executable, "-m", "gateway.cli", "run", "--port", f"replay:{bad}",
          "--config", str(tmp_path / "s.toml")],
         cwd=ROOT, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert result.returncode == 2
-    assert "not a stabplat recording" in result.stdout and "Traceback" not in result.stderr
+    assert "not a stabplat recording" in result.stderr and "Traceback" not in result.stderr
     (tmp_path / "a_file").write_text("")
     result = subprocess.run(
         [sys.executable, "-m", "gateway.cli", "run", "--record",
          str(tmp_path / "a_file" / "x.stabrec"), "--config", str(tmp_path / "s.toml")],
         cwd=ROOT, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
-    assert result.returncode == 2 and "cannot record to" in result.stdout, result.stdout
+    assert result.returncode == 2 and "cannot record to" in result.stderr, result.stderr
 
 
 def test_recorder_never_blocks_and_counts_what_it_drops(
