@@ -64,6 +64,9 @@ _WIRE_ACTION = {
     m.ModeAction.EMERGENCY_STOP: WireModeAction.EMERGENCY_STOP,
     m.ModeAction.CLEAR_FAULTS: WireModeAction.CLEAR_FAULTS,
 }  # REALIGN is no board mode action: it sends an AttitudeReference (submit_mode)
+# An estimator this far behind the telemetry is failing (a block is 10 ms by default).
+ESTIMATE_LAG_S = 2.0
+_ESTIMATE_FIELDS = ("q", "euler_deg", "sigma_deg", "rate", "drift")
 # Default frames, as gimbal users expect: roll and pitch held level, azimuth follows the base.
 _DEFAULT_FRAMES = (m.AxisFrame.LOCK, m.AxisFrame.LOCK, m.AxisFrame.FOLLOW)
 
@@ -564,8 +567,8 @@ class Gateway:
 
     def attitude(self, batch: Batch | None = None) -> m.Attitude | None:
         batch = batch or self.pipeline.latest_estimated
-        if batch is None:
-            return None
+        if batch is None or batch.estimate is None or not _finite_estimate(batch.estimate):
+            return None  # a failing estimator (health says so) is no attitude, never a 500
         return self._snapshot(  # type: ignore[no-any-return]
             "attitude",
             batch,
@@ -576,7 +579,7 @@ class Gateway:
 
     def drift(self, batch: Batch | None = None) -> m.Drift | None:
         batch = batch or self.pipeline.latest_estimated
-        if batch is None:
+        if batch is None or batch.estimate is None or not _finite_estimate(batch.estimate):
             return None
         return self._snapshot(  # type: ignore[no-any-return]
             "drift", batch, lambda: views.drift(self.device, batch, self.clock_info(batch))
@@ -637,8 +640,12 @@ class Gateway:
     def health(self) -> m.Health:
         p = self.pipeline
         mode = self.board_mode()
+        extra = [r for r in (self._estimator_problem(),) if r]
+        if self.zenoh is not None and getattr(self.zenoh, "waiting_for", None):
+            extra.append(self.zenoh.waiting_for)
         return views.health(
             self.device,
+            extra_reasons=extra,
             link_up=self.link.up,
             link_name=self.source_name,
             link_error=self.link.last_error,
@@ -654,6 +661,21 @@ class Gateway:
             board_events=self.events.counts,
             recent_events=self.events.history()[-5:],
         )
+
+    def _estimator_problem(self) -> str | None:
+        """Why the estimator gives nothing usable while telemetry flows, or ``None``."""
+        p = self.pipeline
+        latest, estimated = p.latest, p.latest_estimated
+        errors = p.counters.estimator_errors
+        if estimated is not None and estimated.estimate is not None:
+            if not _finite_estimate(estimated.estimate):
+                return "estimator failing: its output is not finite (check the calibration)"
+            lag = latest.arrival_mono - estimated.arrival_mono if latest is not None else 0.0
+            if lag > ESTIMATE_LAG_S:
+                return f"estimator failing: no estimate for {lag:.1f} s ({errors} errors, see log)"
+        elif latest is not None and errors:
+            return f"estimator failing: no estimate yet ({errors} errors, see the log)"
+        return None
 
     def stats(self) -> m.Stats:
         link = views.counters_dict(self.link.status())
@@ -688,6 +710,15 @@ class Gateway:
 
     def __repr__(self) -> str:
         return f"Gateway(device={self.device!r}, link={self.link!r}, sender={self.sender!r})"
+
+
+def _finite_estimate(estimate: Any) -> bool:
+    """Whether an estimate is usable: samples, all finite (attitude, sigma, rate, drift)."""
+    try:
+        arrays = [np.asarray(getattr(estimate, k), dtype=np.float64) for k in _ESTIMATE_FIELDS]
+        return len(estimate.t) > 0 and all(bool(np.all(np.isfinite(a))) for a in arrays)
+    except (AttributeError, TypeError, ValueError):
+        return False
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

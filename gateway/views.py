@@ -185,6 +185,7 @@ def health(
     remedy: str | None = None,
     board_events: Mapping[str, int] | None = None,
     recent_events: list[m.BoardEvent] | None = None,
+    extra_reasons: list[str] | None = None,
 ) -> m.Health:
     """Is the gateway fit for use: ``ok`` unless a reason says otherwise. ``limits`` are the
     health settings (max_frame_age_s, max_crc_errors_per_s, max_lost_frames_per_s)."""
@@ -205,6 +206,7 @@ def health(
         reasons.append("board in emergency stop")
     if estimator_state.lower() in ("failed", "diverged"):
         reasons.append(f"estimator {estimator_state}")
+    reasons.extend(extra_reasons or ())
     return m.Health(
         device=device,
         ok=not reasons,
