@@ -19,6 +19,7 @@ _COMMAND_MODULES = (
     "simulator.cli",  # sim
     "estimator.cli",  # estimate, eval
     "gateway.run_cli",  # run
+    "gateway.security_cli",  # certs, zenoh-router-config
     "gateway.bench_cli",  # bench
 )
 

@@ -228,4 +228,6 @@ class Capabilities(_Model):
 
 class ErrorBody(_Model):
     detail: str | list[dict[str, object]]
-    error: Literal["invalid", "unauthorized", "unavailable", "conflict", "failed", "not_ready"]
+    error: Literal[
+        "invalid", "unauthorized", "too_large", "unavailable", "conflict", "failed", "not_ready"
+    ]

@@ -54,6 +54,17 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--token", help="bearer token required for every mutating REST request")
     parser.add_argument(
+        "--security",
+        choices=["open", "token", "tls"],
+        help="who may command and publish on Zenoh (docs/security.md; default open)",
+    )
+    parser.add_argument("--read-token", help="bearer token required for the GET endpoints")
+    parser.add_argument(
+        "--cert", metavar="PEM", help="the gateway's certificate (HTTPS, Zenoh TLS)"
+    )
+    parser.add_argument("--key", metavar="PEM", help="the gateway's private key")
+    parser.add_argument("--ca", metavar="PEM", help="the CA certificate that signs the clients")
+    parser.add_argument(
         "--record",
         metavar="FILE",
         help="record the raw bytes received to FILE (replay with --port replay:FILE)",
@@ -90,6 +101,11 @@ def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
     put("zenoh", "listen", args.zenoh_listen)
     put("zenoh", "connect", args.zenoh_connect)
     put("zenoh", "config_file", args.zenoh_config)
+    put("security", "mode", getattr(args, "security", None))
+    put("security", "read_token", getattr(args, "read_token", None))
+    put("security", "cert_file", getattr(args, "cert", None))
+    put("security", "key_file", getattr(args, "key", None))
+    put("security", "ca_file", getattr(args, "ca", None))
     return out
 
 
@@ -141,14 +157,24 @@ def run(args: argparse.Namespace) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     log = logging.getLogger("gateway")
+    from gateway.security import SecurityConfigError, check, uvicorn_tls
+
+    try:
+        for warning in check(settings):
+            log.warning("SECURITY: %s", warning)
+    except SecurityConfigError as exc:
+        print(f"stabplat run: refusing to start: {exc}")
+        return 2
     # The reader, publisher and sender threads share the GIL; a 1 ms switch interval (5 ms by
     # default) bounds how long a just-woken publisher waits behind the estimator.
     sys.setswitchinterval(0.001)
     app = create_app(settings)
     host, port = settings.http.host, settings.http.port
     shown = f"[{host}]" if ":" in host else host
+    tls = uvicorn_tls(settings)
     log.info(
-        "REST on http://%s:%d (OpenAPI at /docs)%s; source %s; device %s",
+        "REST on %s://%s:%d (OpenAPI at /docs)%s; source %s; device %s",
+        "https" if tls else "http",
         shown,
         port,
         ", token required for changes" if settings.http.token else "",
@@ -157,7 +183,9 @@ def run(args: argparse.Namespace) -> int:
     )
     if settings.record.file is not None:
         log.info("recording the raw bytes to %s", settings.record.file)
-    config = uvicorn.Config(app, host=host, port=port, log_level=settings.log_level.lower())
+    config = uvicorn.Config(
+        app, host=host, port=port, log_level=settings.log_level.lower(), **tls
+    )
     server = uvicorn.Server(config)
     server.run()  # installs SIGINT/SIGTERM handlers; the lifespan closes the gateway
     return 0

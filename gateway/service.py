@@ -27,6 +27,7 @@ from gateway.commands import CommandOutcome, CommandSender
 from gateway.errors import ConfigError, LinkOpenError, SetpointLimitError
 from gateway.pipeline import Batch, EstimatorLike, Pipeline, QueuedListener
 from gateway.recording import Recorder, is_replay_port, open_replay
+from gateway.security import Refusals
 from gateway.settings import RUNTIME_SECTIONS, GatewaySettings, persist_sections
 from gateway.transports import Link, SimulatorTransport, Transport, open_serial
 from protocol import raw
@@ -221,6 +222,7 @@ class Gateway:
         self._stack = ExitStack()
         self.started_mono = time.monotonic()
         self._config_lock = threading.Lock()
+        self.refusals = Refusals()  # commands refused for want of authority (gateway.security)
 
     # --- lifecycle --------------------------------------------------------------------------
 
@@ -578,6 +580,7 @@ class Gateway:
             publishers["recorder"] = self.recorder.counters()
         if self.zenoh is not None:
             publishers.update(self.zenoh.counters())
+        publishers["security"] = self.refusals.counters()
         return m.Stats(
             device=self.device,
             uptime_s=time.monotonic() - self.started_mono,

@@ -43,6 +43,7 @@ __all__ = [
     "AxisLimits",
     "LimitSettings",
     "HealthSettings",
+    "SecuritySettings",
     "load_settings",
     "parse_host_port",
     "write_toml",
@@ -217,6 +218,63 @@ class HealthSettings(_Section):
     max_lost_frames_per_s: float = Field(default=50.0, ge=0, description="more: unhealthy")
 
 
+class SecuritySettings(_Section):
+    """Who may command, publish and read, on REST and Zenoh alike (docs/security.md)."""
+
+    mode: Literal["open", "token", "tls"] = Field(
+        default="open",
+        description=(
+            "open: no Zenoh authentication; token: Zenoh user/password and access control; "
+            "tls: mutual TLS (subjects are certificate common names) and access control"
+        ),
+    )
+    operators: list[str] = Field(
+        default_factory=lambda: ["operator"],
+        min_length=1,
+        description="subjects (user names or certificate common names) that may command",
+    )
+    readers: list[str] = Field(
+        default_factory=lambda: ["reader"],
+        description="subjects that may read (operators may read too)",
+    )
+    gateway_subject: str = Field(
+        default="gateway", description="the gateway's own subject (user name or common name)"
+    )
+    routers: list[str] = Field(
+        default_factory=lambda: ["router"],
+        description="subjects of the Zenoh routers the gateway trusts as it trusts itself",
+    )
+    gateway_password: SecretStr | None = Field(
+        default=None, description="the gateway's Zenoh password when it connects to a router"
+    )
+    read_token: SecretStr | None = Field(
+        default=None,
+        description="bearer token for the GET endpoints; the Zenoh password of the first reader",
+    )
+    users_file: Path | None = Field(
+        default=None,
+        description="Zenoh user:password dictionary (none: made from the tokens)",
+    )
+    ca_file: Path | None = Field(default=None, description="CA certificate (PEM) that signs peers")
+    cert_file: Path | None = Field(
+        default=None, description="the gateway's certificate (PEM), for Zenoh TLS and HTTPS"
+    )
+    key_file: Path | None = Field(default=None, description="the gateway's private key (PEM)")
+    cors_origins: list[str] = Field(
+        default_factory=list, description="origins allowed by CORS (empty: CORS off)"
+    )
+    max_body_bytes: int = Field(
+        default=65536, ge=1024, le=16 * 1024 * 1024, description="larger request bodies: 413"
+    )
+
+    @field_validator("operators", "readers", "routers")
+    @classmethod
+    def _subjects(cls, v: list[str]) -> list[str]:
+        if any(not s or ":" in s or s != s.strip() for s in v):
+            raise ValueError("a subject is a non-empty name without ':' or surrounding spaces")
+        return v
+
+
 class GatewaySettings(BaseSettings):
     """Everything the gateway can be told; see the table in docs/gateway.md."""
 
@@ -257,6 +315,7 @@ class GatewaySettings(BaseSettings):
     commands: CommandSettings = Field(default_factory=CommandSettings)
     limits: LimitSettings = Field(default_factory=LimitSettings)
     health: HealthSettings = Field(default_factory=HealthSettings)
+    security: SecuritySettings = Field(default_factory=SecuritySettings)
 
     @field_validator("device")
     @classmethod
@@ -410,6 +469,11 @@ _CLI_FLAGS = {
     "zenoh.listen": "--zenoh-listen",
     "zenoh.connect": "--zenoh-connect",
     "zenoh.config_file": "--zenoh-config",
+    "security.mode": "--security",
+    "security.read_token": "--read-token",
+    "security.cert_file": "--cert",
+    "security.key_file": "--key",
+    "security.ca_file": "--ca",
 }
 
 

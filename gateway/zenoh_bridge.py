@@ -36,6 +36,8 @@ import zenoh
 from pydantic import ValidationError
 
 from gateway import models as m
+from gateway import security
+from gateway.audit import audit
 from gateway.errors import GatewayError
 from gateway.imu_codec import IMU_ENCODING, encode_imu
 from gateway.pipeline import Batch, QueuedListener
@@ -134,7 +136,8 @@ class ZenohBridge:
 
     def __enter__(self) -> ZenohBridge:
         settings = self.gateway.settings.zenoh
-        self._session = zenoh.open(zenoh_config(settings))
+        with security.session_config(self.gateway.settings) as config:
+            self._session = zenoh.open(config)
         try:
             self._declare()
         except Exception:
@@ -297,6 +300,11 @@ class ZenohBridge:
         future.add_done_callback(done)
 
     def _publish_result(self, result: m.CommandResult) -> None:
+        # Zenoh's access control let only an operator's command through (docs/security.md).
+        secured = self.gateway.settings.security.mode != "open"
+        subject = "zenoh-operator" if secured else "zenoh-anonymous"
+        result_text = "ok" if result.ok else "failed"
+        audit(subject, result.command, result_text, channel="zenoh", detail=result.detail)
         self._put_model("cmd/result", result)
 
     def _on_config(self, query: zenoh.Query) -> None:

@@ -10,9 +10,12 @@ from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 
 from gateway.api import capabilities, config, health, mode, setpoint, state, stats
 from gateway.api.errors import install_error_handlers
+from gateway.api.guard import Guard
+from gateway.security import Refusals, rest_credentials
 from gateway.service import Gateway
 from gateway.settings import GatewaySettings
 
@@ -22,8 +25,10 @@ _DESCRIPTION = """
 Point a three-axis stabilised platform and read its attitude and health.
 
 Every request that changes something (PUT, PATCH, POST) needs `Authorization: Bearer <token>`
-when a token is configured. Angles in degrees, rates in degrees per second; roll about X,
-pitch about Y, azimuth about Z. The same data streams over Zenoh under `stabplat/<device>/`.
+when a token is configured (401 `{"detail": ..., "error": "unauthorized"}` otherwise), and
+every read too when a read token is configured (`/health` and these pages stay open). Bodies
+over the configured limit (64 KiB by default) get 413 without being read. Angles in degrees,
+rates in degrees per second; roll about X, pitch about Y, azimuth about Z. The same data streams over Zenoh under `stabplat/<device>/`.
 """
 
 
@@ -48,6 +53,28 @@ def create_app(
         lifespan=lifespan,
     )
     app.state.token = settings.http.token
+    sec = settings.security
+    fallback = Refusals()  # before the gateway runs
+
+    def refusals() -> Refusals:
+        gateway = getattr(app.state, "gateway", None)
+        return getattr(gateway, "refusals", fallback)
+
+    app.add_middleware(
+        Guard,
+        credentials=rest_credentials(settings),
+        operator_required=settings.http.token is not None or sec.mode != "open",
+        reader_required=sec.read_token is not None,
+        max_body_bytes=sec.max_body_bytes,
+        refusals=refusals,
+    )
+    if sec.cors_origins:  # outermost, so that refusals carry the CORS headers too
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=sec.cors_origins,
+            allow_methods=["GET", "PUT", "PATCH", "POST"],
+            allow_headers=["Authorization", "Content-Type"],
+        )
     for module in (health, state, stats, config, setpoint, capabilities, mode):
         app.include_router(module.router)
     install_error_handlers(app)

@@ -42,11 +42,24 @@ def serve(
     settings: GatewaySettings,
     gateway_factory: Callable[[GatewaySettings], Gateway] = Gateway,
     token: str | None = None,
+    verify: Any = True,
 ) -> Iterator[Served]:
-    """Run the app under real uvicorn on a free port; yield an httpx client for it."""
+    """Run the app under real uvicorn on a free port; yield an httpx client for it.
+
+    With a certificate in ``settings.security`` it serves HTTPS (as ``stabplat run`` does);
+    ``verify`` is then the client's ``ssl.SSLContext``.
+    """
+    from gateway.security import uvicorn_tls
+
     app = create_app(settings, gateway_factory)
+    tls = uvicorn_tls(settings)
     config = uvicorn.Config(
-        app, host="127.0.0.1", port=settings.http.port, log_level="warning", lifespan="on"
+        app,
+        host="127.0.0.1",
+        port=settings.http.port,
+        log_level="warning",
+        lifespan="on",
+        **tls,  # type: ignore[arg-type]
     )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, daemon=True)
@@ -58,8 +71,12 @@ def serve(
         time.sleep(0.02)
     headers = {"Authorization": f"Bearer {token}"} if token else {}
     try:
+        scheme = "https" if tls else "http"
         with httpx.Client(
-            base_url=f"http://127.0.0.1:{settings.http.port}", headers=headers, timeout=10
+            base_url=f"{scheme}://127.0.0.1:{settings.http.port}",
+            headers=headers,
+            timeout=10,
+            verify=verify,
         ) as client:
             yield Served(app.state.gateway, client, settings, settings.zenoh.listen[0])
     finally:
