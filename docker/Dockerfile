@@ -20,7 +20,7 @@ COPY simulator ./simulator
 COPY estimator ./estimator
 COPY gateway ./gateway
 COPY examples ./examples
-RUN pip install --no-cache-dir . \
+RUN pip install --no-cache-dir ".[security]" \
     && useradd --create-home --uid 10001 --groups dialout stabplat \
     && mkdir -p /data "$NUMBA_CACHE_DIR" \
     && chown stabplat:stabplat /data "$NUMBA_CACHE_DIR"
