@@ -3,6 +3,9 @@
     python examples/subscribe_attitude.py                       # the gateway on this machine
     python examples/subscribe_attitude.py --connect tcp/router:7447
     python examples/subscribe_attitude.py --json --count 50     # raw JSON lines, then exit
+    python examples/subscribe_attitude.py --connect tls/router:7447 \
+        --ca ca.pem --cert reader.pem --private-key reader.key  # a secured router (mutual TLS)
+    python examples/subscribe_attitude.py --user reader --password-file pw.txt  # token mode
 
 A client-mode session: it connects to a gateway (which listens on tcp/127.0.0.1:7447 by
 default) or to a router, waits for it as long as needed, and uses a channel rather than a
@@ -19,12 +22,21 @@ import time
 import zenoh
 
 
-def open_client(connect: list[str]) -> zenoh.Session:
+def open_client(
+    connect: list[str],
+    *,
+    tls: dict[str, object] | None = None,
+    usrpwd: dict[str, str] | None = None,
+) -> zenoh.Session:
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps(connect))
     config.insert_json5("connect/timeout_ms", "-1")  # wait for the router: start order is free
     config.insert_json5("scouting/multicast/enabled", "false")
+    if tls:  # mutual TLS: the certificate's common name is the subject access control checks
+        config.insert_json5("transport/link/tls", json.dumps(tls))
+    if usrpwd:
+        config.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
     return zenoh.open(config)
 
 
@@ -39,12 +51,30 @@ def main(argv: list[str] | None = None) -> int:
         "--timeout", type=float, default=0.0, help="stop after S seconds (0: never)"
     )
     parser.add_argument("--json", action="store_true", help="print each payload as one JSON line")
+    parser.add_argument("--ca", help="CA certificate (PEM) for tls/ endpoints")
+    parser.add_argument("--cert", help="this client's certificate (PEM), for mutual TLS")
+    parser.add_argument("--private-key", help="this client's private key (PEM)")
+    parser.add_argument("--user", help="Zenoh user name (token mode)")
+    parser.add_argument("--password-file", help="file holding the Zenoh password")
     args = parser.parse_args(argv)
+    tls: dict[str, object] | None = None
+    if args.ca:
+        tls = {"root_ca_certificate": args.ca}
+        if args.cert and args.private_key:
+            tls.update(
+                connect_certificate=args.cert,
+                connect_private_key=args.private_key,
+                enable_mtls=True,
+            )
+    usrpwd = None
+    if args.user:
+        with open(args.password_file or "/dev/stdin", encoding="utf-8") as fh:
+            usrpwd = {"user": args.user, "password": fh.read().strip()}
 
     received = 0
     started = time.monotonic()
     with (
-        open_client(args.connect or ["tcp/127.0.0.1:7447"]) as session,
+        open_client(args.connect or ["tcp/127.0.0.1:7447"], tls=tls, usrpwd=usrpwd) as session,
         session.declare_subscriber(args.key) as subscriber,
     ):
         print(f"subscribed to {args.key}", file=sys.stderr, flush=True)

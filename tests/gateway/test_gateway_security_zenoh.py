@@ -9,6 +9,8 @@ Certificates are made by the test (``gateway.security.make_lab_certificates``).
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -23,6 +25,7 @@ from gateway.security import make_lab_certificates, router_config
 from gateway.service import Gateway
 from protocol import Setpoint
 
+ROOT = Path(__file__).resolve().parents[2]
 DEVICE = "bench1"
 PREFIX = f"stabplat/{DEVICE}"
 
@@ -184,6 +187,21 @@ def test_tls_mode_mutual_tls_and_access_control(tmp_path: Path, pki: dict[str, P
             accepted = json.loads(wait_for(results.try_recv, timeout=10).payload.to_bytes())
             assert accepted["ok"] is True
         assert len(_setpoints(board)) == 1
+        # The example subscriber authenticates with the reader's certificate (as in compose).
+        proc = subprocess.run(
+            [
+                sys.executable,
+                str(ROOT / "examples" / "subscribe_attitude.py"),
+                *("--connect", endpoint, "--json", "--count", "3", "--timeout", "30"),
+                *("--ca", str(lab / "ca.pem")),
+                *("--cert", str(lab / "reader.pem"), "--private-key", str(lab / "reader.key")),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        lines = [json.loads(line) for line in proc.stdout.splitlines()]
+        assert len(lines) == 3 and all(m["device"] == DEVICE for m in lines), proc.stderr
 
 
 def test_generated_router_config_enforces_the_rules_for_a_client_gateway(
