@@ -330,7 +330,7 @@ def router_config(
 # --- REST ---------------------------------------------------------------------------------------
 
 
-def uvicorn_tls(settings: GatewaySettings) -> dict[str, str]:
+def uvicorn_tls(settings: GatewaySettings) -> dict[str, Any]:
     """uvicorn's certificate options: HTTPS when the gateway has a certificate and key."""
     sec = settings.security
     if sec.cert_file is None or sec.key_file is None:

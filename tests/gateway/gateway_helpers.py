@@ -59,7 +59,7 @@ def serve(
         port=settings.http.port,
         log_level="warning",
         lifespan="on",
-        **tls,  # type: ignore[arg-type]
+        **tls,
     )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, daemon=True)
