@@ -165,6 +165,15 @@ def run(args: argparse.Namespace) -> int:
     except SecurityConfigError as exc:
         print(f"stabplat run: refusing to start: {exc}")
         return 2
+    sec = settings.security
+    if sec.mode != "open":
+        log.info(
+            "security %s: operators %s, readers %s, gateway %s (docs/security.md)",
+            sec.mode,
+            ", ".join(sec.operators),
+            ", ".join(sec.readers),
+            sec.gateway_subject,
+        )
     # The reader, publisher and sender threads share the GIL; a 1 ms switch interval (5 ms by
     # default) bounds how long a just-woken publisher waits behind the estimator.
     sys.setswitchinterval(0.001)
@@ -183,9 +192,7 @@ def run(args: argparse.Namespace) -> int:
     )
     if settings.record.file is not None:
         log.info("recording the raw bytes to %s", settings.record.file)
-    config = uvicorn.Config(
-        app, host=host, port=port, log_level=settings.log_level.lower(), **tls
-    )
+    config = uvicorn.Config(app, host=host, port=port, log_level=settings.log_level.lower(), **tls)
     server = uvicorn.Server(config)
     server.run()  # installs SIGINT/SIGTERM handlers; the lifespan closes the gateway
     return 0

@@ -28,7 +28,8 @@ Every request that changes something (PUT, PATCH, POST) needs `Authorization: Be
 when a token is configured (401 `{"detail": ..., "error": "unauthorized"}` otherwise), and
 every read too when a read token is configured (`/health` and these pages stay open). Bodies
 over the configured limit (64 KiB by default) get 413 without being read. Angles in degrees,
-rates in degrees per second; roll about X, pitch about Y, azimuth about Z. The same data streams over Zenoh under `stabplat/<device>/`.
+rates in degrees per second; roll about X, pitch about Y, azimuth about Z. The same data
+streams over Zenoh under `stabplat/<device>/`.
 """
 
 

@@ -14,6 +14,7 @@ from gateway_helpers import make_settings
 from gateway import audit
 from gateway.cli import main
 from gateway.security import (
+    Refusals,
     SecurityConfigError,
     access_control,
     certificate_common_name,
@@ -192,3 +193,17 @@ def test_audit_logs_and_calls_every_sink_even_after_a_failing_one(
     assert got == [record]
     assert record["subject"] == "operator" and record["status"] == 200
     assert any("subject=operator command=setpoint result=ok" in r.message for r in caplog.records)
+
+
+def test_refusals_are_counted_per_channel_and_logged_once_per_subject(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    refusals = Refusals()
+    with caplog.at_level("WARNING", logger="gateway.security"):
+        for _ in range(5):
+            refusals.refuse("rest", "anonymous@10.0.0.9", "setpoint", "no valid bearer token")
+        refusals.refuse("rest", "reader", "mode", "reader token")
+    assert refusals.counters() == {"refused_rest": 6}
+    lines = [r.message for r in caplog.records if r.name == "gateway.security"]
+    assert len(lines) == 2
+    assert "anonymous@10.0.0.9" in lines[0] and "reader" in lines[1]

@@ -219,9 +219,11 @@ def test_https_with_generated_certificate_and_cors(tmp_path: Path) -> None:
         other = c.get("/health", headers={"Origin": "https://elsewhere.example"})
         assert "access-control-allow-origin" not in other.headers
         # A client that does not trust the lab CA cannot talk to it.
-        with pytest.raises(ssl.SSLError):
-            with socket.create_connection(("127.0.0.1", settings.http.port), timeout=5) as raw:
-                ssl.create_default_context().wrap_socket(raw, server_hostname="localhost")
+        with (
+            pytest.raises(ssl.SSLError),
+            socket.create_connection(("127.0.0.1", settings.http.port), timeout=5) as raw,
+        ):
+            ssl.create_default_context().wrap_socket(raw, server_hostname="localhost")
 
 
 def test_cors_is_off_by_default(tmp_path: Path) -> None:
