@@ -259,3 +259,53 @@ def test_generated_router_config_enforces_the_rules_for_a_client_gateway(
         assert accepted["ok"] is True
         assert _drain(attitude, 0.2)  # the reader still gets the real attitude
     assert len(_setpoints(board)) == 1
+
+
+def test_stabplat_run_in_tls_mode_serves_https_and_mutual_tls(
+    tmp_path: Path, pki: dict[str, Path]
+) -> None:
+    """The command users run: flags to settings, HTTPS and mutual-TLS Zenoh on the simulator."""
+    import signal
+    import ssl
+
+    import httpx
+
+    lab = pki["lab"]
+    http, zport = free_port(), free_port()
+    endpoint = f"tls/localhost:{zport}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gateway.cli", "run", "--config", str(tmp_path / "s.toml"),
+         "--device", DEVICE, "--http", f"127.0.0.1:{http}", "--zenoh-listen", endpoint,
+         "--security", "tls", "--token", "ops-secret", "--ca", str(lab / "ca.pem"),
+         "--cert", str(lab / "gateway.pem"), "--key", str(lab / "gateway.key")],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    verify = ssl.create_default_context(cafile=str(lab / "ca.pem"))
+    try:
+        with httpx.Client(base_url=f"https://127.0.0.1:{http}", verify=verify, timeout=5) as c:
+
+            def answers() -> bool:
+                try:
+                    return c.get("/health").status_code in (200, 503)
+                except httpx.HTTPError:
+                    return proc.poll() is not None  # stop waiting if it died
+
+            wait_for(answers, timeout=90, interval=0.2)
+            assert proc.poll() is None
+            refused = c.put("/setpoint", json={"mode": "neutral"})
+            assert refused.status_code == 401 and refused.json()["error"] == "unauthorized"
+            with (
+                _client(endpoint, tls=_tls(lab, "reader")) as reader,
+                reader.declare_subscriber(f"{PREFIX}/attitude") as attitude,
+            ):
+                sample = wait_for(attitude.try_recv, timeout=30)
+                assert json.loads(sample.payload.to_bytes())["device"] == DEVICE
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert f"REST on https://127.0.0.1:{http}" in out, out
+    assert "security tls: operators operator, readers reader, gateway gateway" in out
+    assert "Traceback" not in out
