@@ -100,7 +100,10 @@ class Guard:
             return
 
         declared = headers.get(b"content-length")
-        if declared is not None and (not declared.isdigit() or int(declared) > self.max_body_bytes):
+        if declared is not None and not declared.strip().isdigit():
+            await _error(send, 400, "invalid", "Content-Length is not a number")
+            return
+        if declared is not None and int(declared) > self.max_body_bytes:
             if change:
                 audit(subject, command, "too_large", channel="rest", status=413)
             await _too_large(send, self.max_body_bytes)

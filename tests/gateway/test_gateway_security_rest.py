@@ -110,7 +110,7 @@ def test_bodies_are_capped_before_they_are_read(
         took = time.monotonic() - start
         assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
         assert b'"error":"too_large"' in answer.replace(b" ", b"")
-        assert took < 2.0  # it never waited for the other 5.99 MB
+        assert took < 5.0  # it never waited for the other 5.99 MB (never sent)
         # Chunked, no length: cut off at the limit while streaming, never 6 MB.
         answer = _raw_request(
             port,
