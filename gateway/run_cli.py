@@ -69,6 +69,17 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--token", help="bearer token required for every mutating REST request")
     parser.add_argument(
+        "--security",
+        choices=["open", "token", "tls"],
+        help="who may command and publish on Zenoh (docs/security.md; default open)",
+    )
+    parser.add_argument("--read-token", help="bearer token required for the GET endpoints")
+    parser.add_argument(
+        "--cert", metavar="PEM", help="the gateway's certificate (HTTPS, Zenoh TLS)"
+    )
+    parser.add_argument("--key", metavar="PEM", help="the gateway's private key")
+    parser.add_argument("--ca", metavar="PEM", help="the CA certificate that signs the clients")
+    parser.add_argument(
         "--record",
         metavar="FILE",
         help="record the raw bytes received to FILE (replay with --port replay:FILE)",
@@ -110,6 +121,11 @@ def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
     put("zenoh", "listen", args.zenoh_listen)
     put("zenoh", "connect", args.zenoh_connect)
     put("zenoh", "config_file", args.zenoh_config)
+    put("security", "mode", getattr(args, "security", None))
+    put("security", "read_token", getattr(args, "read_token", None))
+    put("security", "cert_file", getattr(args, "cert", None))
+    put("security", "key_file", getattr(args, "key", None))
+    put("security", "ca_file", getattr(args, "ca", None))
     return out
 
 
@@ -336,6 +352,23 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         _say(problem)
         return 2
+    from gateway.security import SecurityConfigError, check, uvicorn_tls
+
+    try:
+        for warning in check(settings):
+            log.warning("SECURITY: %s", warning)
+    except SecurityConfigError as exc:
+        print(f"stabplat run: refusing to start: {exc}")
+        return 2
+    sec = settings.security
+    if sec.mode != "open":
+        log.info(
+            "security %s: operators %s, readers %s, gateway %s (docs/security.md)",
+            sec.mode,
+            ", ".join(sec.operators),
+            ", ".join(sec.readers),
+            sec.gateway_subject,
+        )
 
     import uvicorn
 
@@ -361,8 +394,10 @@ def run(args: argparse.Namespace) -> int:
     app = create_app(settings, on_start_failed=start_failed)
     host, port = settings.http.host, settings.http.port
     shown = f"[{host}]" if ":" in host else host
+    tls = uvicorn_tls(settings)
     log.info(
-        "REST on http://%s:%d (OpenAPI at /docs)%s; source %s; device %s",
+        "REST on %s://%s:%d (OpenAPI at /docs)%s; source %s; device %s",
+        "https" if tls else "http",
         shown,
         port,
         ", token required for changes" if settings.http.token else "",
@@ -378,6 +413,7 @@ def run(args: argparse.Namespace) -> int:
         host=host,
         port=port,
         log_level=settings.log_level.lower(),
+        **tls,
         access_log=bool(getattr(args, "access_log", False)),
         # Requests still open when a stop is requested (a command retrying on a down link)
         # get this long; then they are cancelled, so the whole stop stays within STOP_WITHIN_S.

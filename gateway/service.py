@@ -23,13 +23,14 @@ import numpy as np
 from pydantic import ValidationError
 
 from gateway import models as m
-from gateway import views
+from gateway import security, views
 from gateway.commands import CommandOutcome, CommandSender
 from gateway.errors import ConfigError, LinkOpenError, NotReadyError, SetpointLimitError
 from gateway.events import BoardEvents, board_mode_of
 from gateway.feedback import FeedbackGate, attitude_reference, drift_correction
 from gateway.pipeline import Batch, EstimatorLike, Pipeline, QueuedListener
 from gateway.recording import Recorder, is_replay_port, open_replay
+from gateway.security import Refusals
 from gateway.settings import RUNTIME_SECTIONS, GatewaySettings, persist_sections
 from gateway.transports import Link, SimulatorTransport, Transport, open_serial
 from protocol import raw
@@ -243,6 +244,7 @@ class Gateway:
         self.started_mono = time.monotonic()
         self._config_lock = threading.Lock()
         self._snapshots: dict[str, tuple[Any, ...]] = {}
+        self.refusals = Refusals()  # commands refused for want of authority (gateway.security)
 
     # --- lifecycle --------------------------------------------------------------------------
 
@@ -263,6 +265,8 @@ class Gateway:
                     publish=lambda: self.settings.publish,
                     views=self,
                     commands=self,
+                    session_config=lambda: security.session_config(self.settings),
+                    secured=self.settings.security.mode != "open",
                 )
                 self.zenoh = stack.enter_context(bridge)
                 self.pipeline.add_listener(bridge)  # a listener, like the others
@@ -687,6 +691,7 @@ class Gateway:
             publishers["recorder"] = self.recorder.counters()
         if self.zenoh is not None:
             publishers.update(self.zenoh.counters())
+        publishers["security"] = self.refusals.counters()
         return views.stats(
             self.device,
             uptime_s=time.monotonic() - self.started_mono,

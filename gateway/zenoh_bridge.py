@@ -36,12 +36,14 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
+from contextlib import AbstractContextManager, nullcontext
 from typing import Any, Protocol
 
 import zenoh
 from pydantic import ValidationError
 
 from gateway import models as m
+from gateway.audit import audit
 from gateway.commands import CommandOutcome
 from gateway.errors import GatewayError
 from gateway.imu_codec import IMU_ENCODING, encode_imu
@@ -151,9 +153,15 @@ class ZenohBridge:
         publish: Callable[[], PublishSettings],
         views: TelemetryViews,
         commands: CommandPort,
+        session_config: Callable[[], AbstractContextManager[zenoh.Config]] | None = None,
+        secured: bool = False,
     ) -> None:
         self.device = device
         self._settings = settings
+        # The session's config while it opens (gateway.security adds authentication and access
+        # control, and may hold a temporary file until the session is open).
+        self._session_config = session_config or (lambda: nullcontext(zenoh_config(settings)))
+        self._secured = secured  # commands reaching us passed Zenoh's access control
         self._publish = publish  # read on each use: PATCH /config changes it live
         self.views = views
         self.commands = commands
@@ -197,18 +205,18 @@ class ZenohBridge:
             )
             self._opener.start()
             return self
-        self._session = zenoh.open(zenoh_config(settings))
+        with self._session_config() as config:
+            self._session = zenoh.open(config)
         self._start()
         return self
 
     def _open_when_reachable(self) -> None:
-        settings = self._settings
         delay_s, said = 0.5, False
         while not self._stop.is_set():
-            config = zenoh_config(settings)
-            config.insert_json5("connect/timeout_ms", str(CLIENT_ATTEMPT_MS))
             try:
-                session = zenoh.open(config)
+                with self._session_config() as config:
+                    config.insert_json5("connect/timeout_ms", str(CLIENT_ATTEMPT_MS))
+                    session = zenoh.open(config)
             except Exception as exc:  # zenoh.ZError: no router answered within the attempt
                 if not said:
                     log.warning("%s (%s); retrying", self.waiting_for, _first_line(exc))
@@ -437,6 +445,10 @@ class ZenohBridge:
         future.add_done_callback(done)
 
     def _publish_result(self, result: m.CommandResult) -> None:
+        # Zenoh's access control let only an operator's command through (docs/security.md).
+        subject = "zenoh-operator" if self._secured else "zenoh-anonymous"
+        result_text = "ok" if result.ok else "failed"
+        audit(subject, result.command, result_text, channel="zenoh", detail=result.detail)
         self._put_model("cmd/result", result)
 
     def _on_config(self, query: zenoh.Query) -> None:
