@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test bench lint clean
+.PHONY: run test bench lint clean browser
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,15 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 run: $(VENV)/.installed-run
 	$(BIN)/stabplat run $(ARGS)
 
-test: $(VENV)/.installed-test
+# The live page's test drives Debian's chromium through Playwright (never `playwright install`,
+# which downloads a browser). Installed here when missing on Debian as root; elsewhere install a
+# Chromium at /usr/bin/chromium (or set STABPLAT_CHROMIUM) yourself.
+CHROMIUM ?= /usr/bin/chromium
+browser:
+	@if [ ! -x "$(CHROMIUM)" ] && [ -f /etc/debian_version ] && [ "$$(id -u)" = 0 ]; then \
+		apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium; fi
+
+test: $(VENV)/.installed-test browser
 	$(BIN)/python -m pytest $(ARGS)
 
 bench: $(VENV)/.installed-test

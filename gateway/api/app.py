@@ -11,8 +11,9 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
-from gateway.api import capabilities, config, health, mode, setpoint, state, stats
+from gateway.api import capabilities, config, health, live, mode, setpoint, state, stats
 from gateway.api.errors import install_error_handlers
+from gateway.api.web import install_web
 from gateway.service import Gateway
 from gateway.settings import GatewaySettings
 
@@ -46,9 +47,13 @@ def create_app(
         version="1",
         description=_DESCRIPTION,
         lifespan=lifespan,
+        docs_url=None,  # served offline by install_web
+        redoc_url=None,
     )
     app.state.token = settings.http.token
     for module in (health, state, stats, config, setpoint, capabilities, mode):
         app.include_router(module.router)
+    app.include_router(live.router)
+    install_web(app)
     install_error_handlers(app)
     return app
