@@ -11,6 +11,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
+from gateway import metrics
 from gateway.api import capabilities, config, health, live, mode, setpoint, state, stats
 from gateway.api.errors import install_error_handlers
 from gateway.api.web import install_web
@@ -54,6 +55,7 @@ def create_app(
     for module in (health, state, stats, config, setpoint, capabilities, mode):
         app.include_router(module.router)
     app.include_router(live.router)
+    app.include_router(metrics.router)
     install_web(app)
     install_error_handlers(app)
     return app
