@@ -20,6 +20,7 @@ _COMMAND_MODULES = (
     "estimator.cli",  # estimate, eval
     "gateway.run_cli",  # run
     "gateway.bench_cli",  # bench
+    "gateway.viz_cli",  # export, allan
 )
 
 

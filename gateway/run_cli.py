@@ -59,7 +59,39 @@ def register(subparsers: Any) -> None:
         help="record the raw bytes received to FILE (replay with --port replay:FILE)",
     )
     parser.add_argument("--log-level", help="DEBUG, INFO, WARNING, ...")
+    parser.add_argument(
+        "--record-mcap",
+        metavar="FILE",
+        help="also write an MCAP file (wire bytes, imu, attitude, servo, health; viz extra)",
+    )
+    parser.add_argument(
+        "--foxglove",
+        metavar="HOST:PORT",
+        help="serve a Foxglove WebSocket on HOST:PORT (attitude transform, plots; viz extra)",
+    )
     parser.set_defaults(func=run)
+
+
+def _viz_sinks(args: argparse.Namespace) -> list[Any]:
+    """The sinks --record-mcap and --foxglove ask for (RuntimeError names a missing extra)."""
+    from gateway.sink import attached
+
+    sinks: list[Any] = []
+    path = getattr(args, "record_mcap", None)
+    if path is not None:
+        from gateway.mcap_sink import McapSink, require_mcap
+
+        require_mcap()
+        sinks.append(lambda gw: attached(McapSink(path, gw), gw))
+    where = getattr(args, "foxglove", None)
+    if where is not None:
+        from gateway.foxglove_server import FoxgloveSink, require_foxglove
+        from gateway.settings import parse_host_port
+
+        require_foxglove()
+        host, port = parse_host_port(where)
+        sinks.append(lambda gw: attached(FoxgloveSink(gw, host, port), gw, raw=False))
+    return sinks
 
 
 def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -136,6 +168,11 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         print(f"stabplat run: {problem}")
         return 2
+    try:
+        sinks = _viz_sinks(args)
+    except (RuntimeError, ValueError) as exc:
+        print(f"stabplat run: {exc}")
+        return 2
     logging.basicConfig(
         level=settings.log_level.upper(),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
@@ -144,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     # The reader, publisher and sender threads share the GIL; a 1 ms switch interval (5 ms by
     # default) bounds how long a just-woken publisher waits behind the estimator.
     sys.setswitchinterval(0.001)
-    app = create_app(settings)
+    app = create_app(settings, sinks=sinks)
     host, port = settings.http.host, settings.http.port
     shown = f"[{host}]" if ":" in host else host
     log.info(
@@ -157,7 +194,13 @@ def run(args: argparse.Namespace) -> int:
     )
     if settings.record.file is not None:
         log.info("recording the raw bytes to %s", settings.record.file)
-    config = uvicorn.Config(app, host=host, port=port, log_level=settings.log_level.lower())
+    config = uvicorn.Config(
+        app,
+        host=host,
+        port=port,
+        log_level=settings.log_level.lower(),
+        timeout_graceful_shutdown=2,  # GET /live streams never end by themselves
+    )
     server = uvicorn.Server(config)
     server.run()  # installs SIGINT/SIGTERM handlers; the lifespan closes the gateway
     return 0

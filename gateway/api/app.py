@@ -6,8 +6,9 @@ server stops; nothing is opened at import time or when the app object is built.
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator, Callable
-from contextlib import asynccontextmanager
+from collections.abc import AsyncIterator, Callable, Sequence
+from contextlib import AbstractContextManager, ExitStack, asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI
 
@@ -32,12 +33,17 @@ pitch about Y, azimuth about Z. The same data streams over Zenoh under `stabplat
 def create_app(
     settings: GatewaySettings,
     gateway_factory: Callable[[GatewaySettings], Gateway] = Gateway,
+    sinks: Sequence[Callable[[Gateway], AbstractContextManager[Any]]] = (),
 ) -> FastAPI:
-    """The app; ``gateway_factory`` builds the gateway when the server starts."""
+    """The app; ``gateway_factory`` builds the gateway when the server starts.
+
+    Each of ``sinks`` (MCAP, Foxglove) is entered with the running gateway and closed before it.
+    """
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        with gateway_factory(settings) as gateway:
+        with gateway_factory(settings) as gateway, ExitStack() as extras:
+            app.state.sinks = [extras.enter_context(attach(gateway)) for attach in sinks]
             app.state.gateway = gateway
             app.state.token = settings.http.token
             yield

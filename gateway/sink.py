@@ -1,0 +1,154 @@
+"""A pipeline consumer with its own thread, for the recorders and viewers outside the gateway.
+
+:class:`ThreadedSink` is both a pipeline listener (``submit(batch)``) and a raw listener
+(``submit_raw(data, arrival)``). Both only stamp the item with its time and queue it, on the
+reader thread; the subclass's ``handle`` runs on the sink's own thread, in arrival order. A
+live sink's queue drops its oldest item when full (counted), so the reader never waits; a
+lossless one (an export from a file, where nobody is waiting) blocks the reader instead.
+
+It never touches the network or the disk itself; subclasses do, on their own thread.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from gateway.pipeline import Batch
+
+__all__ = ["ThreadedSink", "Item", "attached", "wall_stamp"]
+
+log = logging.getLogger(__name__)
+
+
+def wall_stamp() -> Callable[[float], int]:
+    """Host monotonic seconds -> Unix nanoseconds, with the offset taken now."""
+    offset = time.time() - time.monotonic()
+    return lambda mono: int((mono + offset) * 1e9)
+
+
+@dataclass(frozen=True, slots=True)
+class Item:
+    """What a sink's thread gets: a batch or one raw read, and its Unix time in ns."""
+
+    t_ns: int
+    batch: Batch | None = None
+    raw: bytes | None = None
+
+
+class ThreadedSink:
+    """Queue on the reader thread, ``handle(item)`` on the sink's own thread."""
+
+    name = "sink"
+
+    def __init__(
+        self,
+        *,
+        maxsize: int = 4096,
+        lossless: bool = False,
+        stamp: Callable[[float], int] | None = None,
+    ) -> None:
+        self._queue: queue.Queue[Item | None] = queue.Queue(maxsize=maxsize)
+        self._lossless = lossless
+        self.stamp = stamp or wall_stamp()
+        self.submitted = 0
+        self.handled = 0
+        self.dropped = 0
+        self.errors = 0
+        self._last_ns = 0
+        self._thread: threading.Thread | None = None
+
+    # --- the reader thread ------------------------------------------------------------------
+
+    def wants(self, batch: Batch) -> bool:
+        """Asked on the reader thread: queue this batch? (a sink that needs one in ten)."""
+        return True
+
+    def submit(self, batch: Batch) -> None:
+        if self.wants(batch):
+            self._put(Item(self.stamp(batch.arrival_mono), batch=batch))
+
+    def submit_raw(self, data: bytes, arrival_mono: float) -> None:
+        self._put(Item(self.stamp(arrival_mono), raw=bytes(data)))
+
+    def _put(self, item: Item) -> None:
+        self.submitted += 1
+        if self._lossless:
+            self._queue.put(item)
+            return
+        while True:
+            try:
+                self._queue.put_nowait(item)
+                return
+            except queue.Full:
+                with contextlib.suppress(queue.Empty):
+                    self._queue.get_nowait()
+                    self.dropped += 1
+
+    # --- the sink's thread --------------------------------------------------------------------
+
+    def handle(self, item: Item) -> None:
+        raise NotImplementedError
+
+    def log_time(self, t_ns: int) -> int:
+        """``t_ns``, never before the last one handed out (messages stay in time order)."""
+        self._last_ns = max(self._last_ns, t_ns)
+        return self._last_ns
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                self.handle(item)
+                self.handled += 1
+            except Exception:  # one bad item must not stop the sink
+                self.errors += 1
+                if self.errors <= 5:
+                    log.exception("%s failed on an item", self.name)
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name=f"stabplat-{self.name}", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Handle everything queued, then stop the thread."""
+        if self._thread is None:
+            return
+        self._queue.put(None)  # after the items already queued
+        self._thread.join()
+        self._thread = None
+
+    def attach(self, pipeline: Any, raw: bool = True) -> None:
+        """Become a listener of ``pipeline`` (and of its raw reads)."""
+        pipeline.add_listener(self)
+        if raw:
+            pipeline.add_raw_listener(self)
+
+    def counters(self) -> dict[str, int]:
+        return {
+            "submitted": self.submitted,
+            "handled": self.handled,
+            "dropped": self.dropped,
+            "errors": self.errors,
+            "queued": self._queue.qsize(),
+        }
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(**{self.counters()})"
+
+
+@contextmanager
+def attached(sink: Any, gateway: Any, raw: bool = True) -> Iterator[Any]:
+    """Enter ``sink`` and make it a listener of the running gateway's pipeline."""
+    with sink:
+        sink.attach(gateway.pipeline, raw=raw)
+        yield sink
