@@ -54,7 +54,7 @@ def random_walk(taus: np.ndarray, adev: np.ndarray, min_tau: float) -> float:
 def _columns(path: str | os.PathLike[str]) -> tuple[float, dict[str, np.ndarray], float]:
     from estimator.cli import read_sensors_csv
 
-    t, gyro, acc = read_sensors_csv(path)
+    t, gyro, acc = read_sensors_csv(Path(path))
     t = np.asarray(t, dtype=np.float64)
     if len(t) < 1000:
         raise ValueError(f"{path}: {len(t)} samples; the Allan deviation needs at least 1000")
