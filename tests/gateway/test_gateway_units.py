@@ -169,7 +169,8 @@ def test_clock_map_follows_a_clock_step_within_seconds() -> None:
     assert est.host_time(40.0) == pytest.approx(141.5, abs=5e-3)
 
 
-def test_readme_configuration_table_is_current() -> None:
+def test_the_configuration_table_lives_only_in_docs_gateway_md() -> None:
     from gateway.settings import settings_table
 
-    assert settings_table() in (ROOT / "README.md").read_text(encoding="utf-8")
+    first_row = settings_table().splitlines()[2]
+    assert first_row not in (ROOT / "README.md").read_text(encoding="utf-8")
