@@ -21,6 +21,7 @@ _COMMAND_MODULES = (
     "gateway.run_cli",  # run
     "gateway.security_cli",  # certs, zenoh-router-config
     "gateway.bench_cli",  # bench
+    "gateway.viz_cli",  # export, allan
 )
 
 

@@ -90,7 +90,39 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="log every HTTP request (uvicorn's access log; off by default)",
     )
+    parser.add_argument(
+        "--record-mcap",
+        metavar="FILE",
+        help="also write an MCAP file (wire bytes, imu, attitude, servo, health; viz extra)",
+    )
+    parser.add_argument(
+        "--foxglove",
+        metavar="HOST:PORT",
+        help="serve a Foxglove WebSocket on HOST:PORT (attitude transform, plots; viz extra)",
+    )
     parser.set_defaults(func=run)
+
+
+def _viz_sinks(args: argparse.Namespace) -> list[Any]:
+    """The sinks --record-mcap and --foxglove ask for (RuntimeError names a missing extra)."""
+    from gateway.sink import attached
+
+    sinks: list[Any] = []
+    path = getattr(args, "record_mcap", None)
+    if path is not None:
+        from gateway.mcap_sink import McapSink, require_mcap
+
+        require_mcap()
+        sinks.append(lambda gw: attached(McapSink(path, gw), gw))
+    where = getattr(args, "foxglove", None)
+    if where is not None:
+        from gateway.foxglove_server import FoxgloveSink, require_foxglove
+        from gateway.settings import parse_host_port
+
+        require_foxglove()
+        host, port = parse_host_port(where)
+        sinks.append(lambda gw: attached(FoxgloveSink(gw, host, port), gw, raw=False))
+    return sinks
 
 
 def cli_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -341,6 +373,11 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         _say(problem)
         return 2
+    try:
+        sinks = _viz_sinks(args)
+    except (RuntimeError, ValueError) as exc:
+        print(f"stabplat run: {exc}")
+        return 2
     logging.basicConfig(
         level=settings.log_level,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
@@ -391,7 +428,7 @@ def run(args: argparse.Namespace) -> int:
         for server in servers:
             server.should_exit = True
 
-    app = create_app(settings, on_start_failed=start_failed)
+    app = create_app(settings, on_start_failed=start_failed, sinks=sinks)
     host, port = settings.http.host, settings.http.port
     shown = f"[{host}]" if ":" in host else host
     tls = uvicorn_tls(settings)

@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
-from contextlib import ExitStack
+from contextlib import AbstractContextManager, ExitStack
 from typing import Any
 
 import numpy as np
@@ -278,6 +278,10 @@ class Gateway:
 
     def __exit__(self, *exc: object) -> None:
         self._stack.close()
+
+    def attach(self, resource: AbstractContextManager[Any]) -> Any:
+        """Enter ``resource`` now and close it with the gateway, before the parts it uses."""
+        return self._stack.enter_context(resource)
 
     # --- feedback to the board (docs/gateway.md, "Pointing feedback") --------------------------
 

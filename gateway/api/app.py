@@ -6,15 +6,18 @@ server stops; nothing is opened at import time or when the app object is built.
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator, Callable
-from contextlib import asynccontextmanager
+from collections.abc import AsyncIterator, Callable, Sequence
+from contextlib import AbstractContextManager, asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 
-from gateway.api import capabilities, config, health, mode, setpoint, state, stats
+from gateway import metrics
+from gateway.api import capabilities, config, health, live, mode, setpoint, state, stats
 from gateway.api.errors import install_error_handlers
 from gateway.api.guard import Guard
+from gateway.api.web import install_web
 from gateway.runtime import Startup
 from gateway.security import Refusals, rest_credentials
 from gateway.service import Gateway
@@ -38,15 +41,19 @@ def create_app(
     settings: GatewaySettings,
     gateway_factory: Callable[[GatewaySettings], Gateway] = Gateway,
     on_start_failed: Callable[[BaseException], None] | None = None,
+    sinks: Sequence[Callable[[Gateway], AbstractContextManager[Any]]] = (),
 ) -> FastAPI:
     """The app; ``gateway_factory`` builds the gateway when the server starts (on a thread of
-    its own: ``on_start_failed(exc)`` hears when that fails)."""
+    its own: ``on_start_failed(exc)`` hears when that fails).
+
+    Each of ``sinks`` (MCAP, Foxglove) is entered with the running gateway and closed before it.
+    """
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         # Built on a thread of its own (gateway.runtime): REST answers while kernels compile.
         with Startup(
-            settings, gateway_factory, on_ready=_publish_to(app), on_failed=on_start_failed
+            settings, gateway_factory, on_ready=_publish_to(app, sinks), on_failed=on_start_failed
         ) as startup:
             app.state.startup = startup
             app.state.token = settings.http.token
@@ -58,6 +65,8 @@ def create_app(
         version="1",
         description=_DESCRIPTION,
         lifespan=lifespan,
+        docs_url=None,  # served offline by install_web
+        redoc_url=None,
     )
     app.state.token = settings.http.token
     app.state.gateway = None
@@ -86,12 +95,18 @@ def create_app(
         )
     for module in (health, state, stats, config, setpoint, capabilities, mode):
         app.include_router(module.router)
+    app.include_router(live.router)
+    app.include_router(metrics.router)
+    install_web(app)
     install_error_handlers(app)
     return app
 
 
-def _publish_to(app: FastAPI) -> Callable[[Gateway], None]:
+def _publish_to(
+    app: FastAPI, sinks: Sequence[Callable[[Gateway], AbstractContextManager[Any]]]
+) -> Callable[[Gateway], None]:
     def ready(gateway: Gateway) -> None:
+        app.state.sinks = [gateway.attach(attach(gateway)) for attach in sinks]
         app.state.gateway = gateway  # one reference assignment: safe from the starter thread
 
     return ready
