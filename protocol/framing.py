@@ -55,6 +55,11 @@ _TELEMETRY = int(MsgType.TELEMETRY)
 _STATUS = int(MsgType.STATUS)
 _MODE_BITS = STATUS_MODE_MASK  # in the low byte of batch_status
 _MAX_MODE_BITS = int(max(BoardMode)) << STATUS_MODE_SHIFT
+# telemetry payload length -> samples (only whole, positive numbers of samples)
+_BATCH_OF_LENGTH = {
+    BATCH_HEADER_SIZE + SAMPLE_WIRE_SIZE * n: n
+    for n in range(1, (MAX_PAYLOAD - BATCH_HEADER_SIZE) // SAMPLE_WIRE_SIZE + 1)
+}
 _STATUS_SIZE = PAYLOAD_SIZE[MsgType.STATUS]
 unpack_uptime = struct.Struct("<I").unpack_from
 # The reorder window of docs/protocol.md §4: bit k set = seq (newest - k) received or accounted.
@@ -384,17 +389,15 @@ class Decoder:
                 out.append(None)
                 continue
             if msg_type == _TELEMETRY:
-                samples = length - BATCH_HEADER_SIZE
-                if samples <= 0 or samples % SAMPLE_WIRE_SIZE:
+                batch = _BATCH_OF_LENGTH.get(length, 0)
+                if not batch:
                     rejected.append((len(out), msg_type, seq, NackReason.BAD_LENGTH))
                 elif buf[payload_start + 6] & _MODE_BITS > _MAX_MODE_BITS or (
-                    buf[payload_start + 4] == 0
-                    and buf[payload_start + 5] == 0
-                    and samples > SAMPLE_WIRE_SIZE
+                    buf[payload_start + 4] == 0 and buf[payload_start + 5] == 0 and batch > 1
                 ):  # an undefined mode (6, 7), or a period of 0 for more than one sample
                     rejected.append((len(out), msg_type, seq, NackReason.BAD_VALUE))
                 else:
-                    telemetry.append((len(out), seq, payload_start, samples // SAMPLE_WIRE_SIZE))
+                    telemetry.append((len(out), seq, payload_start, batch))
                 out.append(None)
                 continue
             if length != PAYLOAD_SIZE[msg_type]:  # type: ignore[index]

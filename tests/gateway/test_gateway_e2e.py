@@ -172,7 +172,9 @@ def test_pty_closed_and_reopened_reports_down_then_recovers(
         assert up["link_up"] is True
         stats = c.get("/stats").json()
         assert stats["link"]["disconnects"] >= 1 and stats["link"]["connects"] >= 2
-        assert stats["decoder"]["frames_lost"] - lost_before >= 250
+        # A reopened link starts the sequence history afresh (docs/protocol.md §4): the frames
+        # sent into the void are not counted as lost, nor is the jump in seq.
+        assert stats["decoder"]["frames_lost"] - lost_before <= 5
 
 
 def test_garbage_bytes_are_counted_not_fatal(tmp_path: Path, relay: PtyRelay) -> None:
