@@ -13,6 +13,7 @@ from protocol.errors import CalibrationError, EncodeError, ProtocolError
 from protocol.framing import Decoder, DecoderStats, Encoder, encode_frame
 from protocol.messages import (
     DRIFT_LIMIT_RAD_S,
+    PROTOCOL_REVISION,
     SAMPLE_DTYPE,
     Ack,
     AckResult,
@@ -42,6 +43,7 @@ from protocol.messages import (
 )
 from protocol.params import AXES, PARAM_SPECS, Param, ParamSpec, axis_param
 from protocol.wire import (
+    BOARD_MAX_PAYLOAD,
     CRC_CHECK_VALUE,
     MAX_BATCH,
     MAX_FRAME,
@@ -54,6 +56,7 @@ from protocol.wire import (
 
 __all__ = [
     "AXES",
+    "BOARD_MAX_PAYLOAD",
     "CRC_CHECK_VALUE",
     "DEFAULT_LEVER_ARM_M",
     "DRIFT_LIMIT_RAD_S",
@@ -61,6 +64,7 @@ __all__ = [
     "MAX_FRAME",
     "MAX_PAYLOAD",
     "PARAM_SPECS",
+    "PROTOCOL_REVISION",
     "PROTOCOL_VERSION",
     "SAMPLE_DTYPE",
     "SYNC",

@@ -468,5 +468,8 @@ class Decoder:
             f"Decoder(frames_ok={s.frames_ok}, crc_errors={s.crc_errors}, "
             f"bytes_skipped={s.bytes_skipped}, frames_lost={s.frames_lost}, "
             f"oversize={s.oversize}, unknown_type={s.unknown_type}, "
-            f"bad_payload={s.bad_payload}, bad_version={s.bad_version}, pending={len(self._buf)})"
+            f"bad_payload={s.bad_payload}, bad_version={s.bad_version}, "
+            f"frames_duplicate={s.frames_duplicate}, frames_reordered={s.frames_reordered}, "
+            f"seq_resyncs={s.seq_resyncs}, sender_restarts={s.sender_restarts}, "
+            f"pending={len(self._buf)})"
         )

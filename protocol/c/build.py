@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["COUNTERS", "SOURCES", "BuildError", "CReference", "compile_library", "load"]
 
@@ -79,7 +80,7 @@ class CReference:
         ]  # fmt: skip
         self._lib = lib
 
-    def octets(self, data: bytes) -> np.ndarray:
+    def octets(self, data: bytes) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
         """Bytes as the library's octet array (one per uint16_t in the 16-bit build)."""
         raw = np.frombuffer(data, dtype=np.uint8)
         return raw.astype(np.uint16) if self.octet16 else raw.copy()
@@ -111,9 +112,11 @@ class CReference:
     def encode(self, msg_type: int, seq: int, values: Sequence[int]) -> bytes:
         """A frame from the wire fields in table order (see sp_host_test.c); b"" if refused."""
         array = (ctypes.c_longlong * len(values))(*values)
-        out = np.zeros(1034, dtype=np.uint16 if self.octet16 else np.uint8)
+        out: npt.NDArray[np.uint16] = np.zeros(1034, dtype=np.uint16)
+        if not self.octet16:
+            out = out.view(np.uint8)[:1034]  # type: ignore[assignment]
         n = self._lib.sp_test_encode(msg_type, seq, array, len(values), out.ctypes.data)
-        if np.any(out[:n] > 0xFF):
+        if int(out[:n].max(initial=0)) > 0xFF:
             raise AssertionError("the encoder wrote an octet above 0xFF")
         return bytes(out[:n].astype(np.uint8))
 

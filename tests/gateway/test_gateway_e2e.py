@@ -182,7 +182,9 @@ def test_garbage_bytes_are_counted_not_fatal(tmp_path: Path, relay: PtyRelay) ->
     with serve(_relay_settings(tmp_path, relay)) as served:
         c = served.client
         wait_for(lambda: c.get("/health").status_code == 200, timeout=20)
-        frame = bytearray(Encoder().encode(Telemetry(samples=make_samples(10))))
+        samples = make_samples(10)
+        samples["ticks"] = 200 * np.arange(10)  # a batch needs a tick period (§7.1)
+        frame = bytearray(Encoder().encode(Telemetry(samples=samples)))
         frame[len(frame) // 2] ^= 0xFF  # a well-framed telemetry frame with a bad CRC
         for _ in range(20):
             relay.inject(bytes(frame))
