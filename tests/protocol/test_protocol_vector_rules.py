@@ -14,7 +14,7 @@ import re
 from typing import Any
 
 import pytest
-from test_protocol_spec import SPEC, _section, _table, _tables
+from test_protocol_spec import SECTIONS, SPEC, _section, _tables
 
 from protocol import PARAM_SPECS, Param, testvectors
 
@@ -43,19 +43,22 @@ def _prose_names(section: str) -> list[str]:
     return [m.group(1) for m in re.finditer(r"`[uif]\d+ (\w+)(?:\[\d\])?`", text)]
 
 
-SPEC_NAMES: dict[str, list[str]] = {
-    "status": _names(_table(_section("7.2 STATUS"), "offset")),
-    "ack": _names(_table(_section("7.3 ACK"), "offset")),
-    "param_report": _names(_table(_section("7.4 PARAM_REPORT"), "offset")),
-    "setpoint": _names(_table(_section("8.1 SETPOINT"), "offset")),
-    "set_param": _prose_names("8.2 SET_PARAM"),
-    "get_param": _prose_names("8.3 GET_PARAM"),
-    "heartbeat": _prose_names("8.4 HEARTBEAT"),
-    "drift_correction": _prose_names("8.5 DRIFT_CORRECTION"),
-    "mode_command": _prose_names("8.6 MODE_COMMAND"),
-}
+def _spec_names() -> dict[int, list[str]]:
+    """Message type -> its payload field names, from every "7.x/8.x NAME (0xTT)" section:
+    the offset table's field column, or the `type name` fields of its first paragraph."""
+    out: dict[int, list[str]] = {}
+    for head, body in SECTIONS.items():
+        found = re.fullmatch(r"[78]\.\d+ \w+ \(0x([0-9A-F]{2})\)", head)
+        if not found or found.group(1) == "01":  # telemetry: two tables, below
+            continue
+        tables = [t[1:] for t in _tables(body) if t[0][0] == "offset"]
+        out[int(found.group(1), 16)] = _names(tables[0]) if tables else _prose_names(head)
+    return out
+
+
+SPEC_NAMES = _spec_names()
 _header, _sample = [t[1:] for t in _tables(_section("7.1 TELEMETRY")) if t[0][0] == "offset"]
-SPEC_NAMES["telemetry"] = [*_names(_header[:-1]), "samples"]
+SPEC_NAMES[1] = [*_names(_header[:-1]), "samples"]
 SAMPLE_NAMES = ["adc", "s", *_names(_sample[1:])]  # the adc row holds the codes and `s`
 
 
@@ -65,7 +68,7 @@ def _limit(param: Param) -> float:
 
 @pytest.mark.parametrize(("name", "case"), CASES, ids=IDS)
 def test_wire_fields_carry_the_tables_names(name: str, case: dict[str, Any]) -> None:
-    assert list(case["wire"]) == SPEC_NAMES[name]
+    assert list(case["wire"]) == SPEC_NAMES[testvectors.load(name)["type"]]
     if name == "telemetry":
         assert all(list(row) == SAMPLE_NAMES for row in case["wire"]["samples"])
 
