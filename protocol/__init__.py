@@ -13,6 +13,7 @@ from protocol.errors import CalibrationError, EncodeError, ProtocolError
 from protocol.framing import Decoder, DecoderStats, Encoder, encode_frame
 from protocol.messages import (
     DRIFT_LIMIT_RAD_S,
+    PROTOCOL_REVISION,
     SAMPLE_DTYPE,
     Ack,
     AckResult,
@@ -43,6 +44,7 @@ from protocol.messages import (
 )
 from protocol.params import AXES, PARAM_SPECS, Param, ParamSpec, axis_param
 from protocol.wire import (
+    BOARD_MAX_PAYLOAD,
     CRC_CHECK_VALUE,
     MAX_BATCH,
     MAX_FRAME,
@@ -55,6 +57,7 @@ from protocol.wire import (
 
 __all__ = [
     "AXES",
+    "BOARD_MAX_PAYLOAD",
     "CRC_CHECK_VALUE",
     "DEFAULT_LEVER_ARM_M",
     "DRIFT_LIMIT_RAD_S",
@@ -62,6 +65,7 @@ __all__ = [
     "MAX_FRAME",
     "MAX_PAYLOAD",
     "PARAM_SPECS",
+    "PROTOCOL_REVISION",
     "PROTOCOL_VERSION",
     "SAMPLE_DTYPE",
     "SYNC",

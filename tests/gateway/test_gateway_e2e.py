@@ -172,7 +172,9 @@ def test_pty_closed_and_reopened_reports_down_then_recovers(
         assert up["link_up"] is True
         stats = c.get("/stats").json()
         assert stats["link"]["disconnects"] >= 1 and stats["link"]["connects"] >= 2
-        assert stats["decoder"]["frames_lost"] - lost_before >= 250
+        # A reopened link starts the sequence history afresh (docs/protocol.md §4): the frames
+        # sent into the void are not counted as lost, nor is the jump in seq.
+        assert stats["decoder"]["frames_lost"] - lost_before <= 5
 
 
 def test_garbage_bytes_are_counted_not_fatal(tmp_path: Path, relay: PtyRelay) -> None:
@@ -180,7 +182,9 @@ def test_garbage_bytes_are_counted_not_fatal(tmp_path: Path, relay: PtyRelay) ->
     with serve(_relay_settings(tmp_path, relay)) as served:
         c = served.client
         wait_for(lambda: c.get("/health").status_code == 200, timeout=20)
-        frame = bytearray(Encoder().encode(Telemetry(samples=make_samples(10))))
+        samples = make_samples(10)
+        samples["ticks"] = 200 * np.arange(10)  # a batch needs a tick period (§7.1)
+        frame = bytearray(Encoder().encode(Telemetry(samples=samples)))
         frame[len(frame) // 2] ^= 0xFF  # a well-framed telemetry frame with a bad CRC
         for _ in range(20):
             relay.inject(bytes(frame))
