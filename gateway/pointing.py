@@ -80,7 +80,8 @@ class PointingRun:
     azimuth_deg (M,) commanded minus true azimuth (locked: reference-frame azimuth; followed:
     gimbal angle); estimator_tilt_deg, estimator_azimuth_deg (M,) the estimator against the
     same truth; tilt_sigma_deg, azimuth_sigma_deg (M,) its 1-σ (tilt: the roll and pitch σ
-    combined); scored (M,) bool, False while a slew settles.
+    combined); scored (M,) bool, False while a slew settles. drift_sent: (board time, drift
+    rad/s) of each DRIFT_CORRECTION sent; board_drift_correction: the board's at the end.
     """
 
     scenario: str
@@ -95,6 +96,8 @@ class PointingRun:
     scored: npt.NDArray[np.bool_]
     counters: dict[str, int] = field(default_factory=dict)
     faults: int = 0
+    drift_sent: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
+    board_drift_correction: tuple[float, ...] = ()
 
     def window(self, from_s: float, to_s: float = math.inf) -> npt.NDArray[np.bool_]:
         return self.scored & (self.t_s >= from_s) & (self.t_s < to_s)
@@ -149,6 +152,7 @@ def run_pointing(
     drift_hz: float = 1.0,
     realign_at_s: tuple[float, ...] = (),
     reference_azimuth: bool = False,
+    estimator_reset_at_s: float | None = None,
     estimate: bool = True,
     gate: FeedbackGate | None = None,
     estimator_params: dict[str, Any] | None = None,
@@ -161,10 +165,11 @@ def run_pointing(
     them alone. realign_at_s: board times at which one ATTITUDE_REFERENCE is sent whatever the
     schedule (the realign action). reference_azimuth: the references anchor the azimuth too
     (the estimator here knows the true initial azimuth); by default they are tilt only, as
-    the gateway sends them. The board is armed and the setpoint (``target_deg``
-    reference-frame Euler angles, ``lock`` per axis, default :data:`SCENARIO_LOCKS`) sent at
-    t = 0; the slew scenario's own setpoints follow at their times. estimate=False runs no
-    estimator (open loop only; the estimator columns are NaN).
+    the gateway sends them. estimator_reset_at_s: the estimator is replaced by a fresh one
+    then (as the pipeline does on a reconfiguration). The board is armed and the setpoint
+    (``target_deg`` reference-frame Euler angles, ``lock`` per axis, default
+    :data:`SCENARIO_LOCKS`) sent at t = 0; the slew scenario's own setpoints follow at their
+    times. estimate=False runs no estimator (open loop only; the estimator columns are NaN).
     """
     from simulator import Board
     from simulator.scenarios import make_scenario
@@ -189,13 +194,18 @@ def run_pointing(
     if estimate:
         params = {"initial_azimuth_deg": math.degrees(float(truth0["euler_rad"][2]))}
         params.update(estimator_params or {})
-        est = make_estimator(
-            "stabplat",
-            rate_hz=rate,
-            lever_arm_m=tuple(float(x) for x in Calibration.nominal().lever_arm_m),
-            latitude_deg=float(board.engine.params.latitude_deg),
-            **params,
-        )
+
+        def fresh() -> Any:
+            return make_estimator(
+                "stabplat",
+                rate_hz=rate,
+                lever_arm_m=tuple(float(x) for x in Calibration.nominal().lever_arm_m),
+                latitude_deg=float(board.engine.params.latitude_deg),
+                **params,
+            )
+
+        est = fresh()
+    reset_at = estimator_reset_at_s
     counters = {"references_sent": 0, "drift_sent": 0, "nacks": 0, "acks": 0, "realigns": 0}
     pending: list[Command] = [ModeCommand(ModeAction.ARM), _angle_setpoint(target_deg, lock)]
     commanded = np.asarray(target_deg, dtype=np.float64)
@@ -208,6 +218,7 @@ def run_pointing(
         k: [] for k in ("t", "tilt", "az", "etilt", "eaz", "stilt", "saz", "scored")
     }
     last_drift: tuple[float, float, float] | None = None
+    drift_log: list[tuple[float, tuple[float, float, float]]] = []
     for heartbeat in range(n_steps):
         t_now = board.time_s
         while next_event < len(events) and events[next_event].t_s <= t_now:
@@ -237,6 +248,9 @@ def run_pointing(
             t = unwrap.unwrap(samples["ticks"]) / raw.BOARD_TICK_HZ
             t_board = float(t[-1])
             if est is not None:
+                if reset_at is not None and t_board >= reset_at:
+                    est, reset_at = fresh(), None
+                    counters["drift_before_reset"] = len(drift_log)
                 gyro, acc, _, _ = calibrate(samples)
                 result = est.update(t, gyro, acc)
         # commanded attitude: locked axes in the reference frame, a followed azimuth at its
@@ -272,6 +286,7 @@ def run_pointing(
                 )
                 if d is not None:
                     last_drift = d.drift
+                    drift_log.append((now, d.drift))
                     pending.append(d)
                     counters["drift_sent"] += 1
                     next_drift = now + 1.0 / drift_hz
@@ -302,4 +317,6 @@ def run_pointing(
         scored=np.asarray(rows["scored"]) > 0.5,
         counters=counters,
         faults=int(board.faults),
+        drift_sent=drift_log,
+        board_drift_correction=tuple(float(x) for x in board.engine.drift_correction),
     )

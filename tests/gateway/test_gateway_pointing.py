@@ -1,0 +1,140 @@
+"""Pointing that holds: the feedback loop (drift correction and attitude reference) against the
+simulator's TRUE platform attitude, and the realign action over REST and Zenoh.
+
+The loop tests run in-process and faster than real time (`gateway.pointing.run_pointing`: the
+emulated board and the estimator joined by real encoded bytes, through the same trust gate as
+the gateway). The realign tests run the real gateway on the built-in simulator.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+from gateway_helpers import make_settings, serve, wait_for
+
+from gateway.feedback import FeedbackGate
+from gateway.pointing import run_pointing
+
+SERVO_MARGIN_DEG = 0.05  # the servo's own share (docs/simulator.md: within 0.03° of its hold)
+SIGMAS = 3.0  # the true tilt error stays within 3 σ of the estimator's tilt (plus the servo's)
+GOAL_RATIO = 1.2  # closed-loop tilt RMS within 1.2× the estimator's own (docs/accuracy.md)
+FROM_S = 3.0  # past the alignment (1 s) and the first levelling
+
+
+def _bound(run):  # type: ignore[no-untyped-def]
+    return SIGMAS * run.tilt_sigma_deg + SERVO_MARGIN_DEG
+
+
+def test_in_lock_feedback_holds_the_true_error_at_the_estimators_accuracy_and_off_it_grows(
+) -> None:
+    duration = 45.0
+    closed = run_pointing("static", seed=1, duration_s=duration, feedback=True)
+    w = closed.window(FROM_S)
+    assert np.all(closed.tilt_deg[w] <= _bound(closed)[w]), float(
+        np.max(closed.tilt_deg[w] - _bound(closed)[w])
+    )
+    summary = closed.summary(FROM_S)
+    assert summary.tilt_rms_deg <= GOAL_RATIO * summary.estimator_tilt_rms_deg
+    assert closed.counters["nacks"] == 0 and closed.counters["references_applied"] > 100
+    # off: the same unit drifts away on its gyros, far beyond the estimator's accuracy
+    opened = run_pointing("static", seed=1, duration_s=duration, feedback=False, estimate=False)
+    early, late = opened.window(FROM_S, 10.0), opened.window(duration - 5.0)
+    assert opened.tilt_deg[late].mean() > opened.tilt_deg[early].mean() + 1.0  # it grows
+    assert opened.tilt_deg[late].min() > 2.0 * _bound(closed)[late].max()
+
+
+def test_realign_moves_the_boards_reference_onto_the_estimate() -> None:
+    at = 20.0
+    run = run_pointing("static", seed=1, duration_s=26.0, feedback=False, realign_at_s=(at,))
+    assert run.counters["realigns"] == 1 and run.counters["references_applied"] == 1
+    before = run.window(at - 3.0, at)
+    after = run.window(at + 1.0, at + 2.0)  # one host step to arrive, then the servo settles
+    assert run.tilt_deg[before].min() > 1.0  # drifted off on the board's own gyros
+    # right after, the true error is the estimator's own (then, with no drift correction,
+    # it walks off again at the drift rate)
+    assert np.all(run.tilt_deg[after] <= _bound(run)[after])
+    gap = np.abs(run.tilt_deg[after] - run.estimator_tilt_deg[after])
+    assert gap.max() < SERVO_MARGIN_DEG, gap
+
+
+def test_after_an_estimator_reset_the_board_keeps_its_last_good_drift_correction() -> None:
+    # a looser drift gate so that the horizontal drift is trusted within seconds
+    gate = FeedbackGate(max_drift_sigma_dps=0.03)
+    reset = 12.0
+    run = run_pointing(
+        "static", seed=1, duration_s=16.0, feedback=True, gate=gate, estimator_reset_at_s=reset
+    )
+    before = [d for t, d in run.drift_sent if t < reset]
+    after = [d for t, d in run.drift_sent if t >= reset]
+    assert before, "the drift was never trusted before the reset"
+    assert any(abs(c) > 0.0 for c in before[-1][:2])
+    # the fresh estimator is not trusted within the 4 s that follow: nothing is sent, and the
+    # board still removes the last good drift (docs/gateway.md, "Pointing feedback")
+    assert after == []
+    assert np.allclose(run.board_drift_correction, before[-1], rtol=0, atol=1e-9)  # nrad/s
+    # and it still points: the attitude references resumed with the new estimator
+    w = run.window(reset + 2.5)
+    assert np.all(run.tilt_deg[w] <= _bound(run)[w])
+
+
+def test_realign_over_rest_is_acked_and_moves_the_board(tmp_path: Path) -> None:
+    settings = make_settings(
+        tmp_path,
+        simulator={"scenario": "static", "seed": 2},
+        commands={"send_attitude_reference": False, "send_drift_correction": False},
+    )
+    with serve(settings) as served:
+        c, gw = served.client, served.gateway
+        board = gw.sim_board
+        assert board is not None
+        wait_for(lambda: c.get("/state").json()["attitude"] is not None, timeout=20)
+        wait_for(lambda: gw.pipeline.estimator.state == "running", timeout=20)
+        assert board.references_applied == 0  # periodic references are off here
+        r = c.post("/mode", json={"action": "realign"})
+        assert r.status_code == 200, r.text
+        assert r.json()["ok"] is True and r.json()["command"] == "realign"
+        assert board.references_applied == 1
+        bad = c.post("/mode", json={"action": "realign_now"})
+        assert bad.status_code == 422
+
+
+def test_realign_over_zenoh_is_acked_on_cmd_result(tmp_path: Path) -> None:
+    settings = make_settings(
+        tmp_path,
+        device="pt1",
+        simulator={"scenario": "static", "seed": 3},
+        commands={"send_attitude_reference": False},
+    )
+    from gateway.service import Gateway
+
+    with Gateway(settings) as gw:
+        board = gw.sim_board
+        assert board is not None
+        wait_for(lambda: gw.pipeline.estimator.state == "running", timeout=20)
+        config = zenoh.Config()
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("connect/endpoints", json.dumps(settings.zenoh.listen))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        with (
+            zenoh.open(config) as session,
+            session.declare_subscriber("stabplat/pt1/cmd/result") as results,
+        ):
+            time.sleep(0.5)  # let the subscription propagate
+            pub = session.declare_publisher(
+                "stabplat/pt1/cmd/mode", congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            pub.put(json.dumps({"action": "sideways"}))
+            refused = json.loads(wait_for(results.try_recv, timeout=10).payload.to_bytes())
+            assert refused["ok"] is False and refused["attempts"] == 0
+            pub.put(json.dumps({"action": "realign"}))
+            result = json.loads(wait_for(results.try_recv, timeout=10).payload.to_bytes())
+            assert result == {**result, "ok": True, "command": "realign"}
+            assert result["attempts"] >= 1
+            pub.undeclare()
+        assert board.references_applied == 1
+        assert math.isfinite(gw.stats().publishers["drift-correction"]["references_sent"])
