@@ -164,6 +164,7 @@ def main(argv: list[str]) -> int:
                 zenoh.open(config) as session,
                 session.declare_subscriber("stabplat/bench/imu", on_imu),
             ):
+                _wait_attitude(http_port, 300.0)  # the gateway starts in the background
                 time.sleep(args.warmup)
                 if gateway.poll() is not None:
                     print("gateway.error exited during warm-up", file=sys.stderr)
@@ -215,6 +216,26 @@ def main(argv: list[str]) -> int:
         f"imu_messages={lat_ms.size} dropped={dropped}"
     )
     return 0
+
+
+def _wait_attitude(port: int, timeout_s: float) -> None:
+    """Until ``GET /state`` holds an attitude (REST answers before the gateway runs)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        state = _get_json(port, "/state")
+        if state.get("attitude") is not None:
+            return
+        time.sleep(0.2)
+
+
+def _get_json(port: int, path: str) -> dict[str, Any]:
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=5) as resp:
+            return dict(json.loads(resp.read()))
+    except (OSError, ValueError):
+        return {}
 
 
 def _stats(port: int) -> dict[str, Any]:
