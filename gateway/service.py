@@ -102,7 +102,7 @@ def make_source(settings: GatewaySettings) -> tuple[Callable[[], Transport], str
     return factory, f"simulator:{sim.scenario}", board
 
 
-def make_calibration(settings: GatewaySettings) -> Calibration:
+def _make_calibration(settings: GatewaySettings) -> Calibration:
     try:
         cal = Calibration.from_dict(settings.calibration) if settings.calibration else Calibration()
     except (CalibrationError, ValueError, TypeError) as exc:
@@ -112,6 +112,9 @@ def make_calibration(settings: GatewaySettings) -> Calibration:
         data["lever_arm_m"] = list(settings.geometry.lever_arm_m)
         cal = Calibration.from_dict(data)
     return cal
+
+
+make_calibration = _make_calibration  # public: the start-up reads the lever arm from it
 
 
 def _estimator_factory(
@@ -183,7 +186,7 @@ class Gateway:
                 else None
             ),
         )
-        self.calibration = make_calibration(settings)
+        self.calibration = _make_calibration(settings)
         self.events = BoardEvents(self.device)
         self.pipeline = Pipeline(
             self.link,
@@ -460,7 +463,7 @@ class Gateway:
                 )
             except ValidationError as exc:
                 raise ConfigError(_validation_text(exc)) from exc
-            cal = make_calibration(new)
+            cal = _make_calibration(new)
             factory = _estimator_factory(new, cal)
             try:
                 factory(self.pipeline.sample_rate_hz)  # fail here, not in the reader
