@@ -48,7 +48,7 @@ SCHEMAS: dict[str, tuple[type[BaseModel], str]] = {
     "setpoint": (m.SetpointRequest, "stabplat/<device>/cmd/setpoint, PUT /setpoint"),
     "command_result": (m.CommandResult, "stabplat/<device>/cmd/result, POST /mode"),
     "commanded": (m.Commanded, "PUT/GET /setpoint response"),
-    "mode": (m.ModeRequest, "POST /mode"),
+    "mode": (m.ModeRequest, "stabplat/<device>/cmd/mode, POST /mode"),
     "capabilities": (m.Capabilities, "GET /capabilities"),
 }
 

@@ -1,8 +1,9 @@
 """The gateway's one Zenoh session: publishers, the setpoint subscriber, queryables, liveliness.
 
 Keys under ``stabplat/<device>/`` (docs/zenoh.md): ``attitude``, ``imu``, ``drift``, ``servo``,
-``health``, ``stats``, ``events`` are published; ``cmd/setpoint`` is subscribed (the REST
-setpoint schema, JSON), and every command received there is answered on ``cmd/result``;
+``health``, ``stats``, ``events`` are published; ``cmd/setpoint`` and ``cmd/mode`` are
+subscribed (the REST bodies of PUT /setpoint and POST /mode, JSON), and every command received
+there is answered on ``cmd/result``;
 ``config`` and ``state`` are queryables; ``alive`` is a liveliness token.
 
 Congestion control is chosen per key on purpose: telemetry (attitude, imu, drift, servo,
@@ -235,6 +236,7 @@ class ZenohBridge:
         self._declared.append(
             session.declare_subscriber(f"{self.prefix}/cmd/setpoint", self._on_setpoint)
         )
+        self._declared.append(session.declare_subscriber(f"{self.prefix}/cmd/mode", self._on_mode))
         self._declared.append(session.declare_queryable(f"{self.prefix}/config", self._on_config))
         self._declared.append(session.declare_queryable(f"{self.prefix}/state", self._on_state))
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
@@ -347,6 +349,30 @@ class ZenohBridge:
 
         future.add_done_callback(done)
 
+    def _on_mode(self, sample: zenoh.Sample) -> None:
+        """``cmd/mode``: the body of ``POST /mode``, answered on ``cmd/result`` likewise."""
+        self.commands_received += 1
+        try:
+            request = m.ModeRequest.model_validate_json(sample.payload.to_bytes())
+            future = self.commands.submit_mode(request)
+        except (ValidationError, GatewayError, ValueError) as exc:
+            self.commands_invalid += 1
+            self._publish_result(
+                m.CommandResult(ok=False, command="mode", attempts=0, detail=str(exc))
+            )
+            return
+        action = request.action.value
+
+        def done(f: Future[CommandOutcome]) -> None:
+            exc = f.exception()
+            if exc is None:
+                result = m.CommandResult(ok=True, command=action, attempts=f.result().attempts)
+            else:
+                result = m.CommandResult(ok=False, command=action, attempts=0, detail=str(exc))
+            self._publish_result(result)
+
+        future.add_done_callback(done)
+
     def _publish_result(self, result: m.CommandResult) -> None:
         self._put_model("cmd/result", result)
 
@@ -383,4 +409,3 @@ class ZenohBridge:
 
     def __repr__(self) -> str:
         return f"ZenohBridge(prefix={self.prefix!r}, dropped={self.listener.dropped})"
-

@@ -42,7 +42,10 @@ def _status(mode: BoardMode, faults: Fault = Fault.NONE) -> Status:
 
 def _armed(c: Any) -> None:
     wait_for(lambda: c.get("/health").json()["board_mode"] != "unknown", timeout=30)
-    assert c.post("/mode", json={"action": "arm"}).status_code == 200
+    for _ in range(3):  # a machine this loaded may miss an ack (504): arming again is harmless
+        if (r := c.post("/mode", json={"action": "arm"})).status_code != 504:
+            break
+    assert r.status_code == 200, r.text
     wait_for(lambda: c.get("/health").json()["board_mode"] == "neutral")
 
 
@@ -124,15 +127,29 @@ def test_heartbeat_loss_is_one_event_on_zenoh_and_a_409_names_the_remedy(
         while sub.try_recv() is not None:  # what arming and pointing said is not under test
             pass
         # Starve the board of heartbeats: it drops to neutral and latches HEARTBEAT_LOST.
-        served.gateway.sender.heartbeat_hz = 0.1
+        sender = served.gateway.sender
+        sender.heartbeat_hz = 0.5  # a 2 s gap; the board waits 500 ms
         wait_for(lambda: c.get("/setpoint").json() is None, timeout=10)
         assert c.get("/state").json()["tracking_error_deg"] is None
-        served.gateway.sender.heartbeat_hz = 10.0
+        sender.heartbeat_hz = 10.0  # from the next beat on (within 2 s)
+        beats = sender.counters.heartbeats
+        wait_for(lambda: sender.counters.heartbeats > beats + 2, timeout=10)
         refused = c.put("/setpoint", json={"mode": "angle", "pitch": {"angle_deg": 1.0}})
         assert refused.status_code == 409
         assert "FAULT_ACTIVE" in refused.text and CLEAR_FAULTS in refused.json()["detail"]
         health = c.get("/health").json()
         assert "HEARTBEAT_LOST" in health["board_faults"] and CLEAR_FAULTS in health["remedy"]
+        # the remedy, over Zenoh: cmd/mode takes the body of POST /mode
+        with session.declare_subscriber("stabplat/ev1/cmd/result") as results:
+            time.sleep(0.3)
+            pub = session.declare_publisher(
+                "stabplat/ev1/cmd/mode", congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            pub.put(json.dumps({"action": "clear_faults"}))
+            result = json.loads(wait_for(results.try_recv, timeout=10).payload.to_bytes())
+            pub.undeclare()
+        assert result["ok"] is True and result["command"] == "clear_faults"
+        wait_for(lambda: "HEARTBEAT_LOST" not in c.get("/health").json()["board_faults"])
         time.sleep(0.5)  # any duplicate would be on its way by now
         events = []
         while (sample := sub.try_recv()) is not None:
@@ -146,5 +163,6 @@ def test_heartbeat_loss_is_one_event_on_zenoh_and_a_409_names_the_remedy(
         for e in events
     ), events
     assert [e["kind"] for e in events].count("setpoint_cleared") == 1
+    assert any(e["kind"] == "fault_cleared" and e["fault"] == "HEARTBEAT_LOST" for e in events)
     seqs = [e["seq"] for e in events]
     assert seqs == sorted(seqs)
