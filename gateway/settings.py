@@ -391,11 +391,14 @@ def load_settings(
 
     pydantic-settings merges the sources section by section, so ``--baud`` does not reset a
     port named in the TOML file. A config file that cannot be read raises ``ValueError`` with
-    one line naming it; ``require_config_file`` makes a missing, explicitly named file an error
-    too (``stabplat run`` sets it).
+    one line naming it; ``require_config_file`` makes a missing file named in ``cli`` (the
+    ``--config`` flag) an error too (``stabplat run`` sets it). ``STABPLAT_CONFIG_FILE`` may
+    name a file that does not exist yet: the container points it at an empty volume, and
+    ``PATCH /config`` creates it.
     """
-    path, explicit = config_file_path(cli)
-    problem = config_file_problem(path, must_exist=require_config_file and explicit)
+    path, _ = config_file_path(cli)
+    named_by_flag = bool((cli or {}).get("config_file"))
+    problem = config_file_problem(path, must_exist=require_config_file and named_by_flag)
     if problem:
         raise ValueError(problem)
     return GatewaySettings(**dict(cli or {}))

@@ -195,6 +195,15 @@ def test_a_missing_or_unusable_config_file_is_named(
     assert f"config file {broken} is not valid TOML" in _mistake(capsys, "--config", str(broken))
 
 
+def test_a_config_file_named_by_the_environment_may_be_absent(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The container names /data/stabplat.toml on an empty volume; PATCH /config creates it.
+    monkeypatch.setenv("STABPLAT_CONFIG_FILE", str(tmp_path / "later.toml"))
+    line = _mistake(capsys, "--log-level", "LOUD")  # gets past the file, stops at the next check
+    assert "log_level" in line
+
+
 def test_bad_flags_name_the_setting(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     config = tmp_path / "s.toml"
     config.touch()
@@ -212,7 +221,7 @@ def test_an_unparseable_environment_variable_is_named_with_the_json_expected(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("STABPLAT_ZENOH__CONNECT", "tcp/10.0.0.2:7447")
-    monkeypatch.setenv("STABPLAT_CONFIG_FILE", str(tmp_path / "absent.toml"))
+    monkeypatch.setenv("STABPLAT_CONFIG_FILE", str(tmp_path / "absent.toml"))  # may be absent
     line = _mistake(capsys)
     assert line.startswith("stabplat run: STABPLAT_ZENOH__CONNECT must be JSON")
     assert """STABPLAT_ZENOH__CONNECT='["tcp/10.0.0.2:7447"]'""" in line
