@@ -216,7 +216,7 @@ def open_serial(port: str, baud: int, exclusive: bool) -> Callable[[], Transport
             except LinkOpenError as exc:
                 problems.append(str(exc))
                 continue
-            real = os.path.realpath(path)
+            real = path if "://" in path else os.path.realpath(path)
             if (path != port or real != path) and last_opened != [real]:
                 log.info("port %s: opened %s", port, path if real == path else f"{path} ({real})")
             last_opened[:] = [real]
