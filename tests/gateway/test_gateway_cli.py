@@ -8,6 +8,7 @@ without a traceback. Each mistake a user makes is one line on stderr naming the 
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import signal
 import socket
@@ -278,3 +279,26 @@ def test_an_unparseable_variable_is_reported_fast_by_a_real_process(tmp_path: Pa
     assert result.returncode == 2
     assert result.stdout == ""
     assert result.stderr.count("\n") == 1 and "STABPLAT_ZENOH__CONNECT" in result.stderr
+
+
+def test_a_failed_start_up_is_logged_in_one_line() -> None:
+    from gateway.run_cli import _OneLineStartupErrors
+
+    try:
+        raise RuntimeError("Can not create a new TCP listener bound to tcp/127.0.0.1:7447 at "
+                           "/root/.cargo/git/checkouts/zenoh/io/tcp.rs:61. in use")  # fmt: skip
+    except RuntimeError:
+        record = logging.LogRecord(
+            "uvicorn.error", logging.ERROR, __file__, 1, "Traceback (most recent call last):\n"
+            '  File "x.py", line 1\nzenoh.ZError: listener failed at /root/x.rs:3.', None, None,
+        )  # fmt: skip
+        with_exc = logging.LogRecord(
+            "uvicorn.error", logging.ERROR, __file__, 1, "Exception in 'lifespan'", None,
+            sys.exc_info(),
+        )  # fmt: skip
+    one_line = _OneLineStartupErrors()
+    assert one_line.filter(record) and one_line.filter(with_exc)
+    assert record.getMessage() == "the gateway could not start: zenoh.ZError: listener failed"
+    assert with_exc.exc_info is None and "\n" not in with_exc.getMessage()
+    assert with_exc.getMessage().startswith("the gateway could not start: Can not create")
+    assert ".rs:" not in with_exc.getMessage()
