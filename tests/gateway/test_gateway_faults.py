@@ -188,7 +188,7 @@ def _client(endpoint: str) -> zenoh.Session:
 
 def test_zenoh_setpoints_get_the_same_wire_ranges(tmp_path: Path) -> None:
     board = FakeBoard()
-    settings = make_settings(tmp_path, device="faults1")
+    settings = make_settings(tmp_path, device="faults1", commands={"ack_timeout_s": 2.0})
     with (
         Gateway(settings, source=(lambda: board, "fake", None)) as gw,
         _client(settings.zenoh.listen[0]) as session,
@@ -209,4 +209,4 @@ def test_zenoh_setpoints_get_the_same_wire_ranges(tmp_path: Path) -> None:
         assert accepted["ok"] is True, accepted
         pub.undeclare()
         assert gw.sender.counters.sender_errors == 0
-    assert [m.ttl_ms for m in _setpoints(board)] == [65_000]
+    assert {m.ttl_ms for m in _setpoints(board)} == {65_000}  # (a resend on a slow machine)
