@@ -8,6 +8,7 @@ without a traceback. Each mistake a user makes is one line on stderr naming the 
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import signal
 import socket
@@ -195,6 +196,15 @@ def test_a_missing_or_unusable_config_file_is_named(
     assert f"config file {broken} is not valid TOML" in _mistake(capsys, "--config", str(broken))
 
 
+def test_a_config_file_named_by_the_environment_may_be_absent(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The container names /data/stabplat.toml on an empty volume; PATCH /config creates it.
+    monkeypatch.setenv("STABPLAT_CONFIG_FILE", str(tmp_path / "later.toml"))
+    line = _mistake(capsys, "--log-level", "LOUD")  # gets past the file, stops at the next check
+    assert "log_level" in line
+
+
 def test_bad_flags_name_the_setting(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     config = tmp_path / "s.toml"
     config.touch()
@@ -212,7 +222,7 @@ def test_an_unparseable_environment_variable_is_named_with_the_json_expected(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("STABPLAT_ZENOH__CONNECT", "tcp/10.0.0.2:7447")
-    monkeypatch.setenv("STABPLAT_CONFIG_FILE", str(tmp_path / "absent.toml"))
+    monkeypatch.setenv("STABPLAT_CONFIG_FILE", str(tmp_path / "absent.toml"))  # may be absent
     line = _mistake(capsys)
     assert line.startswith("stabplat run: STABPLAT_ZENOH__CONNECT must be JSON")
     assert """STABPLAT_ZENOH__CONNECT='["tcp/10.0.0.2:7447"]'""" in line
@@ -269,3 +279,26 @@ def test_an_unparseable_variable_is_reported_fast_by_a_real_process(tmp_path: Pa
     assert result.returncode == 2
     assert result.stdout == ""
     assert result.stderr.count("\n") == 1 and "STABPLAT_ZENOH__CONNECT" in result.stderr
+
+
+def test_a_failed_start_up_is_logged_in_one_line() -> None:
+    from gateway.run_cli import _OneLineStartupErrors
+
+    try:
+        raise RuntimeError("Can not create a new TCP listener bound to tcp/127.0.0.1:7447 at "
+                           "/root/.cargo/git/checkouts/zenoh/io/tcp.rs:61. in use")  # fmt: skip
+    except RuntimeError:
+        record = logging.LogRecord(
+            "uvicorn.error", logging.ERROR, __file__, 1, "Traceback (most recent call last):\n"
+            '  File "x.py", line 1\nzenoh.ZError: listener failed at /root/x.rs:3.', None, None,
+        )  # fmt: skip
+        with_exc = logging.LogRecord(
+            "uvicorn.error", logging.ERROR, __file__, 1, "Exception in 'lifespan'", None,
+            sys.exc_info(),
+        )  # fmt: skip
+    one_line = _OneLineStartupErrors()
+    assert one_line.filter(record) and one_line.filter(with_exc)
+    assert record.getMessage() == "the gateway could not start: zenoh.ZError: listener failed"
+    assert with_exc.exc_info is None and "\n" not in with_exc.getMessage()
+    assert with_exc.getMessage().startswith("the gateway could not start: Can not create")
+    assert ".rs:" not in with_exc.getMessage()
