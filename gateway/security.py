@@ -40,6 +40,7 @@ __all__ = [
     "router_config",
     "session_config",
     "uvicorn_tls",
+    "watch_subjects",
     "users_dictionary",
     "make_lab_certificates",
 ]
@@ -286,6 +287,43 @@ def session_config(settings: GatewaySettings) -> Iterator[Any]:
         usrpwd["dictionary_file"] = str(path)
         config.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
         yield config
+
+
+def role_of(settings: GatewaySettings, subject: str) -> str | None:
+    """``operator``, ``reader``, ``gateway`` or ``None`` (a subject with no role)."""
+    sec = settings.security
+    if subject in sec.operators:
+        return "operator"
+    if subject in sec.readers:
+        return "reader"
+    if subject == sec.gateway_subject or subject in sec.routers:
+        return "gateway"
+    return None
+
+
+def watch_subjects(session: Any, settings: GatewaySettings, refusals: Refusals) -> Any:
+    """Log each Zenoh subject once as it connects; one with no role counts as refused.
+
+    Zenoh names a link's subject only with TLS (the certificate's common name); such a session
+    may do nothing under our rules, so it is refused (counted, logged once) as it connects.
+    Returns the listener, to undeclare before the session closes.
+    """
+    import zenoh
+
+    seen: set[str] = set()
+
+    def on_link(event: Any) -> None:
+        subject = event.link.auth_identifier
+        if event.kind != zenoh.SampleKind.PUT or subject is None:
+            return
+        role = role_of(settings, subject)
+        if role is None:
+            refusals.refuse("zenoh", subject, "session", "a subject with no role")
+        elif subject not in seen:
+            seen.add(subject)
+            log.info("zenoh subject %s connected as %s", subject, role)
+
+    return session.info.declare_link_events_listener(on_link, history=True)
 
 
 def router_config(

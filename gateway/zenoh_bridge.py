@@ -196,6 +196,10 @@ class ZenohBridge:
         self._declared.append(session.declare_queryable(f"{self.prefix}/config", self._on_config))
         self._declared.append(session.declare_queryable(f"{self.prefix}/state", self._on_state))
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
+        if self.gateway.settings.security.mode == "tls":
+            self._declared.append(
+                security.watch_subjects(session, self.gateway.settings, self.gateway.refusals)
+            )
 
     # --- publishing ---------------------------------------------------------------------------
 

@@ -33,7 +33,9 @@ PREFIX = f"stabplat/{DEVICE}"
 @pytest.fixture(scope="module")
 def pki(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     lab = tmp_path_factory.mktemp("lab")
-    make_lab_certificates(lab, {"gateway": [], "operator": [], "reader": [], "router": []}, days=2)
+    names: dict[str, list[str]] = {n: [] for n in ("gateway", "operator", "reader", "router")}
+    names["visitor"] = []  # signed by the lab CA, but in no role
+    make_lab_certificates(lab, names, days=2)
     other = tmp_path_factory.mktemp("other")
     make_lab_certificates(other, {"operator": []}, days=2)  # same name, another CA
     return {"lab": lab, "other": other}
@@ -172,12 +174,16 @@ def test_tls_mode_mutual_tls_and_access_control(tmp_path: Path, pki: dict[str, P
         with (
             _client(endpoint, tls=_tls(lab, "reader")) as reader,
             _client(endpoint, tls=_tls(lab, "operator")) as operator,
+            _client(endpoint, tls=_tls(lab, "visitor")) as visitor,  # our CA, but no role
             reader.declare_subscriber(f"{PREFIX}/cmd/result") as results,
             reader.declare_subscriber(f"{PREFIX}/attitude") as attitude,
         ):
             time.sleep(0.5)
             subjects = sorted(link.auth_identifier or "" for link in gw.zenoh._session.info.links())
-            assert subjects == ["operator", "reader"]
+            assert subjects == ["operator", "reader", "visitor"]
+            # A subject with no role is refused (counted, logged once) as it connects ...
+            wait_for(lambda: gw.refusals.counters().get("refused_zenoh") == 1)
+            visitor.put(f"{PREFIX}/cmd/setpoint", _setpoint_json(6))  # ... and can do nothing
             reader.put(f"{PREFIX}/cmd/setpoint", _setpoint_json(7))
             operator.put(f"{PREFIX}/attitude", json.dumps({"device": "FAKE"}))
             seen = _drain(attitude, 1.5)
