@@ -94,6 +94,14 @@ def check(settings: GatewaySettings) -> list[str]:
             raise SecurityConfigError(
                 "the gateway connects to a router in token mode: set security.gateway_password"
             )
+        if any(e.startswith("tls/") for e in z.listen) and (
+            sec.cert_file is None or sec.key_file is None
+        ):
+            raise SecurityConfigError(
+                "a tls/ listen endpoint needs security.cert_file and security.key_file"
+            )
+        if any(e.startswith("tls/") for e in z.connect) and sec.ca_file is None:
+            raise SecurityConfigError("a tls/ connect endpoint needs security.ca_file")
         plain = [e for e in endpoints if e.startswith("tcp/") and not _loopback(e)]
         if plain:
             warnings.append(
@@ -275,6 +283,14 @@ def session_config(settings: GatewaySettings) -> Iterator[Any]:
         config.insert_json5("transport/link/protocols", json.dumps(["tls"]))
         yield config
         return
+    if any(e.startswith("tls/") for e in [*z.listen, *z.connect]):
+        # User/password over server-authenticated TLS: encrypted, clients need no certificate.
+        tls: dict[str, Any] = {}
+        if sec.ca_file is not None:
+            tls["root_ca_certificate"] = str(sec.ca_file)
+        if sec.cert_file is not None and sec.key_file is not None:
+            tls.update(listen_certificate=str(sec.cert_file), listen_private_key=str(sec.key_file))
+        config.insert_json5("transport/link/tls", json.dumps(tls))
     usrpwd: dict[str, Any] = {}
     if sec.gateway_password is not None:
         usrpwd.update(user=sec.gateway_subject, password=sec.gateway_password.get_secret_value())

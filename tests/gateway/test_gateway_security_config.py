@@ -207,3 +207,49 @@ def test_refusals_are_counted_per_channel_and_logged_once_per_subject(
     lines = [r.message for r in caplog.records if r.name == "gateway.security"]
     assert len(lines) == 2
     assert "anonymous@10.0.0.9" in lines[0] and "reader" in lines[1]
+
+
+def test_token_mode_over_tls_needs_a_password_but_no_client_certificate(
+    tmp_path: Path, lab: Path
+) -> None:
+    from gateway_helpers import free_port
+
+    endpoint = f"tls/localhost:{free_port()}"
+    settings = make_settings(
+        tmp_path,
+        zenoh={"listen": [endpoint]},
+        http={"token": "ops"},
+        security={
+            "mode": "token",
+            "cert_file": str(lab / "gateway.pem"),
+            "key_file": str(lab / "gateway.key"),
+        },
+    )
+    assert check(settings) == []
+    with pytest.raises(SecurityConfigError, match="tls/ listen endpoint needs"):
+        check(make_settings(tmp_path, zenoh={"listen": [endpoint]}, http={"token": "ops"},
+                            security={"mode": "token"}))  # fmt: skip
+
+    def client(password: str | None) -> zenoh.Session:
+        config = zenoh.Config()
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5(
+            "transport/link/tls", json.dumps({"root_ca_certificate": str(lab / "ca.pem")})
+        )
+        if password is not None:
+            config.insert_json5(
+                "transport/auth/usrpwd", json.dumps({"user": "operator", "password": password})
+            )
+        return zenoh.open(config)
+
+    with session_config(settings) as config:
+        gateway = zenoh.open(config)
+    try:
+        with pytest.raises(zenoh.ZError):
+            client(None)
+        with client("ops") as operator:
+            assert operator.info.routers_zid() == [gateway.info.zid()]
+    finally:
+        gateway.close()
