@@ -98,6 +98,18 @@ def _router_config(args: argparse.Namespace) -> int:
         print("stabplat zenoh-router-config: security.mode is open", file=sys.stderr)
         return 2
     tls = settings.security.mode == "tls"
+    missing = (
+        [f for f, v in (("--ca", args.ca), ("--cert", args.cert), ("--key", args.key)) if not v]
+        if tls
+        else ([] if args.users_file else ["--users-file"])
+    )
+    if missing:  # a router without them would admit everyone
+        print(
+            f"stabplat zenoh-router-config: {settings.security.mode} mode needs "
+            + ", ".join(missing),
+            file=sys.stderr,
+        )
+        return 2
     config = router_config(
         settings,
         listen=args.listen or ["tls/[::]:7447" if tls else "tcp/[::]:7447"],

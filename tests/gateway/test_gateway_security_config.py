@@ -253,3 +253,18 @@ def test_token_mode_over_tls_needs_a_password_but_no_client_certificate(
             assert operator.info.routers_zid() == [gateway.info.zid()]
     finally:
         gateway.close()
+
+
+def test_router_config_command_refuses_a_router_that_would_admit_everyone(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    none = ["--config", "/nonexistent.toml"]
+    assert main(["zenoh-router-config", *none, "--security", "token"]) == 2
+    assert "--users-file" in capsys.readouterr().err
+    assert main(["zenoh-router-config", *none, "--security", "tls", "--ca", "ca.pem"]) == 2
+    assert "--cert, --key" in capsys.readouterr().err
+    argv = ["zenoh-router-config", *none, "--security", "token", "--users-file", "/run/u.txt"]
+    assert main(argv) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/run/u.txt"
+    assert printed["access_control"]["default_permission"] == "deny"
