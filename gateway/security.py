@@ -90,7 +90,7 @@ def check(settings: GatewaySettings) -> list[str]:
             )
         if sec.users_file is not None and not sec.users_file.is_file():
             raise SecurityConfigError(f"security.users_file {sec.users_file} is not a file")
-        if z.connect and sec.gateway_password is None and sec.users_file is None:
+        if z.connect and sec.gateway_password is None:
             raise SecurityConfigError(
                 "the gateway connects to a router in token mode: set security.gateway_password"
             )
