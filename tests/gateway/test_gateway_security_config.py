@@ -268,3 +268,23 @@ def test_router_config_command_refuses_a_router_that_would_admit_everyone(
     printed = json.loads(capsys.readouterr().out)
     assert printed["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/run/u.txt"
     assert printed["access_control"]["default_permission"] == "deny"
+
+
+def test_attack_table_names_tests_that_exist() -> None:
+    """Every test docs/security.md cites as a proof exists in the file it names."""
+    import re
+
+    text = (ROOT / "docs" / "security.md").read_text(encoding="utf-8")
+    table = text.split("## Attacks and defences", 1)[1].split("\n## ", 1)[0]
+    cited = 0
+    current = None  # a bare ::name is in the file named last
+    for row in table.splitlines()[2:]:
+        for ref in re.findall(r"`([^`]*::test_\w+|tests/\S+\.py|test_gateway_\w+\.py)`", row):
+            path, _, name = ref.partition("::")
+            if path:
+                current = ROOT / "tests" / "gateway" / Path(path).name
+            assert current is not None and current.is_file(), ref
+            if name:
+                assert f"def {name}(" in current.read_text(encoding="utf-8"), ref
+                cited += 1
+    assert cited >= 15
