@@ -40,6 +40,7 @@ __all__ = [
     "router_config",
     "session_config",
     "uvicorn_tls",
+    "watch_subjects",
     "users_dictionary",
     "make_lab_certificates",
 ]
@@ -89,10 +90,18 @@ def check(settings: GatewaySettings) -> list[str]:
             )
         if sec.users_file is not None and not sec.users_file.is_file():
             raise SecurityConfigError(f"security.users_file {sec.users_file} is not a file")
-        if z.connect and sec.gateway_password is None and sec.users_file is None:
+        if z.connect and sec.gateway_password is None:
             raise SecurityConfigError(
                 "the gateway connects to a router in token mode: set security.gateway_password"
             )
+        if any(e.startswith("tls/") for e in z.listen) and (
+            sec.cert_file is None or sec.key_file is None
+        ):
+            raise SecurityConfigError(
+                "a tls/ listen endpoint needs security.cert_file and security.key_file"
+            )
+        if any(e.startswith("tls/") for e in z.connect) and sec.ca_file is None:
+            raise SecurityConfigError("a tls/ connect endpoint needs security.ca_file")
         plain = [e for e in endpoints if e.startswith("tcp/") and not _loopback(e)]
         if plain:
             warnings.append(
@@ -274,6 +283,14 @@ def session_config(settings: GatewaySettings) -> Iterator[Any]:
         config.insert_json5("transport/link/protocols", json.dumps(["tls"]))
         yield config
         return
+    if any(e.startswith("tls/") for e in [*z.listen, *z.connect]):
+        # User/password over server-authenticated TLS: encrypted, clients need no certificate.
+        tls: dict[str, Any] = {}
+        if sec.ca_file is not None:
+            tls["root_ca_certificate"] = str(sec.ca_file)
+        if sec.cert_file is not None and sec.key_file is not None:
+            tls.update(listen_certificate=str(sec.cert_file), listen_private_key=str(sec.key_file))
+        config.insert_json5("transport/link/tls", json.dumps(tls))
     usrpwd: dict[str, Any] = {}
     if sec.gateway_password is not None:
         usrpwd.update(user=sec.gateway_subject, password=sec.gateway_password.get_secret_value())
@@ -286,6 +303,43 @@ def session_config(settings: GatewaySettings) -> Iterator[Any]:
         usrpwd["dictionary_file"] = str(path)
         config.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
         yield config
+
+
+def role_of(settings: GatewaySettings, subject: str) -> str | None:
+    """``operator``, ``reader``, ``gateway`` or ``None`` (a subject with no role)."""
+    sec = settings.security
+    if subject in sec.operators:
+        return "operator"
+    if subject in sec.readers:
+        return "reader"
+    if subject == sec.gateway_subject or subject in sec.routers:
+        return "gateway"
+    return None
+
+
+def watch_subjects(session: Any, settings: GatewaySettings, refusals: Refusals) -> Any:
+    """Log each Zenoh subject once as it connects; one with no role counts as refused.
+
+    Zenoh names a link's subject only with TLS (the certificate's common name); such a session
+    may do nothing under our rules, so it is refused (counted, logged once) as it connects.
+    Returns the listener, to undeclare before the session closes.
+    """
+    import zenoh
+
+    seen: set[str] = set()
+
+    def on_link(event: Any) -> None:
+        subject = event.link.auth_identifier
+        if event.kind != zenoh.SampleKind.PUT or subject is None:
+            return
+        role = role_of(settings, subject)
+        if role is None:
+            refusals.refuse("zenoh", subject, "session", "a subject with no role")
+        elif subject not in seen:
+            seen.add(subject)
+            log.info("zenoh subject %s connected as %s", subject, role)
+
+    return session.info.declare_link_events_listener(on_link, history=True)
 
 
 def router_config(

@@ -207,3 +207,84 @@ def test_refusals_are_counted_per_channel_and_logged_once_per_subject(
     lines = [r.message for r in caplog.records if r.name == "gateway.security"]
     assert len(lines) == 2
     assert "anonymous@10.0.0.9" in lines[0] and "reader" in lines[1]
+
+
+def test_token_mode_over_tls_needs_a_password_but_no_client_certificate(
+    tmp_path: Path, lab: Path
+) -> None:
+    from gateway_helpers import free_port
+
+    endpoint = f"tls/localhost:{free_port()}"
+    settings = make_settings(
+        tmp_path,
+        zenoh={"listen": [endpoint]},
+        http={"token": "ops"},
+        security={
+            "mode": "token",
+            "cert_file": str(lab / "gateway.pem"),
+            "key_file": str(lab / "gateway.key"),
+        },
+    )
+    assert check(settings) == []
+    with pytest.raises(SecurityConfigError, match="tls/ listen endpoint needs"):
+        check(make_settings(tmp_path, zenoh={"listen": [endpoint]}, http={"token": "ops"},
+                            security={"mode": "token"}))  # fmt: skip
+
+    def client(password: str | None) -> zenoh.Session:
+        config = zenoh.Config()
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5(
+            "transport/link/tls", json.dumps({"root_ca_certificate": str(lab / "ca.pem")})
+        )
+        if password is not None:
+            config.insert_json5(
+                "transport/auth/usrpwd", json.dumps({"user": "operator", "password": password})
+            )
+        return zenoh.open(config)
+
+    with session_config(settings) as config:
+        gateway = zenoh.open(config)
+    try:
+        with pytest.raises(zenoh.ZError):
+            client(None)
+        with client("ops") as operator:
+            assert operator.info.routers_zid() == [gateway.info.zid()]
+    finally:
+        gateway.close()
+
+
+def test_router_config_command_refuses_a_router_that_would_admit_everyone(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    none = ["--config", "/nonexistent.toml"]
+    assert main(["zenoh-router-config", *none, "--security", "token"]) == 2
+    assert "--users-file" in capsys.readouterr().err
+    assert main(["zenoh-router-config", *none, "--security", "tls", "--ca", "ca.pem"]) == 2
+    assert "--cert, --key" in capsys.readouterr().err
+    argv = ["zenoh-router-config", *none, "--security", "token", "--users-file", "/run/u.txt"]
+    assert main(argv) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/run/u.txt"
+    assert printed["access_control"]["default_permission"] == "deny"
+
+
+def test_attack_table_names_tests_that_exist() -> None:
+    """Every test docs/security.md cites as a proof exists in the file it names."""
+    import re
+
+    text = (ROOT / "docs" / "security.md").read_text(encoding="utf-8")
+    table = text.split("## Attacks and defences", 1)[1].split("\n## ", 1)[0]
+    cited = 0
+    current = None  # a bare ::name is in the file named last
+    for row in table.splitlines()[2:]:
+        for ref in re.findall(r"`([^`]*::test_\w+|tests/\S+\.py|test_gateway_\w+\.py)`", row):
+            path, _, name = ref.partition("::")
+            if path:
+                current = ROOT / "tests" / "gateway" / Path(path).name
+            assert current is not None and current.is_file(), ref
+            if name:
+                assert f"def {name}(" in current.read_text(encoding="utf-8"), ref
+                cited += 1
+    assert cited >= 15
