@@ -1,7 +1,7 @@
 """``GET /live``: the gateway's telemetry as a server-sent-events stream (the live page uses it).
 
 Each event is named after the Zenoh key whose JSON it carries (docs/zenoh.md, schemas in
-docs/schemas/): ``attitude`` and ``servo`` at the stream rate (``hz``, 25 by default, only when
+docs/schemas/): ``attitude`` and ``servo`` at the stream rate (``hz``, 30 by default, only when
 there is something new), ``drift`` at 5 Hz, ``health`` at 2 Hz, ``stats`` at 1 Hz, and
 ``commanded`` (the body of ``GET /setpoint``, ``null`` when none) whenever it changes.
 
@@ -109,7 +109,7 @@ async def _events(gateway: Gateway, hz: float, counters: LiveCounters) -> AsyncI
 async def get_live(
     request: Request,
     gateway: GatewayDep,
-    hz: float = Query(25.0, ge=1.0, le=100.0, description="attitude and servo events per second"),
+    hz: float = Query(30.0, ge=1.0, le=100.0, description="attitude and servo events per second"),
 ) -> StreamingResponse:
     """The live telemetry stream (the page at ``/`` draws it)."""
     return StreamingResponse(

@@ -8,6 +8,7 @@ rolling ship, behind a bearer token, under real uvicorn.
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import urlsplit
@@ -41,7 +42,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         simulator={"scenario": "ship", "seed": 3},
     )
     with serve(settings, token=TOKEN) as s:
-        wait_for(lambda: s.client.get("/state").json()["attitude"] is not None, timeout=60)
+        wait_for(lambda: s.client.get("/state").json()["attitude"] is not None, timeout=90)
         yield s
 
 
@@ -145,28 +146,42 @@ def test_wrong_token_refused_then_form_setpoint_moves_gimbal(
     p = page.page
     p.goto("/")
     wait_for(lambda: page.number("#att-roll") is not None, timeout=20)
-    p.click("button[data-action=disarm]")
+    # no token yet: the first command asks for one; the right one arms the board
+    p.click("button[data-action=arm]")
+    p.fill("#token-input", TOKEN)
+    p.click("#token-dialog button[value=ok]")
+    page.answer("arm")
+    wait_for(lambda: _state(served)["servo"]["board_mode"] != "disarmed", timeout=10)  # type: ignore[index]
+    # a wrong token: asked again, refused again, and the board stays armed
+    p.click("#token-button")
     p.fill("#token-input", "not-the-token")
     p.click("#token-dialog button[value=ok]")
+    p.click("button[data-action=disarm]")
+    p.click("#token-dialog button[value=ok]")  # the page asks once more; the same wrong token
     assert "refused (401)" in page.answer("disarm", ok=False)
-    assert _state(served)["servo"]["board_mode"] != "angle"  # type: ignore[index]
-
+    time.sleep(0.5)
+    assert _state(served)["servo"]["board_mode"] != "disarmed"  # type: ignore[index]
     p.click("#token-button")
     p.fill("#token-input", TOKEN)
     p.click("#token-dialog button[value=ok]")
-    p.click("button[data-action=arm]")
-    page.answer("arm")
-    # The simulated board can latch TORQUE_LIMIT while the ship rolls it about: clear it first
-    p.click("button[data-action=clear_faults]")
-    page.answer("clear_faults")
 
     p.select_option("select[name=mode]", "angle")
     p.fill("input[name=pitch-angle]", "10")
     p.select_option("select[name=pitch-frame]", "follow")
     p.fill("input[name=azimuth-angle]", "-15")
     p.select_option("select[name=azimuth-frame]", "follow")
-    p.click("#setpoint-form button[type=submit]")
-    page.answer("setpoint")
+    # The simulated board can latch a fault (TORQUE_LIMIT while the ship throws it about,
+    # HEARTBEAT_LOST on a starved host) and then refuses setpoints with FAULT_ACTIVE, as a real
+    # one would: the operator clears faults and sends again, from the page.
+    for _ in range(3):
+        p.click("button[data-action=clear_faults]")
+        page.answer("clear_faults")
+        p.click("#setpoint-form button[type=submit]")
+        answer = page.answer("setpoint", ok=None)
+        if answer == "setpoint: ok":
+            break
+        assert "FAULT_ACTIVE" in answer, answer
+    assert answer == "setpoint: ok", answer
 
     def on_target() -> dict[str, object] | None:
         state = _state(served)
@@ -205,3 +220,30 @@ def test_realign_shows_the_gateway_answer(page: OfflinePage) -> None:
     # ok where the gateway has the realign action, its refusal (and why) where it does not
     text = page.answer("realign", ok=None)
     assert text == "realign: ok" or ("refused" in text and "action" in text), text
+
+
+def test_live_stream_carries_the_zenoh_json(served: Served) -> None:
+    """GET /live without a browser: every event parses as the model of its Zenoh key."""
+    from gateway import models as m
+
+    models = {"attitude": m.Attitude, "servo": m.Servo, "drift": m.Drift, "health": m.Health}
+    models |= {"stats": m.Stats}
+    seen: dict[str, int] = {}
+    with served.client.stream("GET", "/live", params={"hz": 50}) as stream:
+        assert stream.headers["content-type"].startswith("text/event-stream")
+        lines = stream.iter_lines()
+        name = ""
+        for line in lines:
+            if line.startswith("event: "):
+                name = line[7:]
+            elif line.startswith("data: "):
+                seen[name] = seen.get(name, 0) + 1
+                if name in models:
+                    assert models[name].model_validate_json(line[6:]).device == "pagesim"
+                elif name == "commanded" and line[6:] != "null":
+                    m.Commanded.model_validate_json(line[6:])
+            if seen.get("stats", 0) >= 2:
+                break
+    assert {"hello", "attitude", "servo", "drift", "health", "stats", "commanded"} <= set(seen)
+    assert seen["hello"] == 1 and seen["commanded"] >= 1
+    assert seen["attitude"] > seen["stats"]  # the fast events come at the stream rate
