@@ -68,7 +68,7 @@ class FoxgloveSink(ThreadedSink):
     name = "foxglove"
 
     def __init__(self, gateway: Any, host: str = "127.0.0.1", port: int = 8765) -> None:
-        super().__init__(maxsize=256)
+        super().__init__(maxsize=256, coalesce_s=0.02)
         self.gateway = gateway
         self.host = host
         self._port = port

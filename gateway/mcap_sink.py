@@ -91,6 +91,7 @@ class McapSink(ThreadedSink):
     name = "mcap"
 
     def __init__(self, path: str | os.PathLike[str], gateway: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("coalesce_s", 0.05)
         super().__init__(**kwargs)
         self.path = Path(path)
         self.gateway = gateway

@@ -54,9 +54,13 @@ class ThreadedSink:
         maxsize: int = 4096,
         lossless: bool = False,
         stamp: Callable[[float], int] | None = None,
+        coalesce_s: float = 0.0,
     ) -> None:
         self._queue: queue.Queue[Item | None] = queue.Queue(maxsize=maxsize)
         self._lossless = lossless
+        # Wake at most every coalesce_s and take what has queued since: a sink that woke for
+        # every 2 ms read would contend with the reader for the GIL a thousand times a second.
+        self.coalesce_s = 0.0 if lossless else coalesce_s
         self.stamp = stamp or wall_stamp()
         self.submitted = 0
         self.handled = 0
@@ -104,16 +108,22 @@ class ThreadedSink:
 
     def _run(self) -> None:
         while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            try:
-                self.handle(item)
-                self.handled += 1
-            except Exception:  # one bad item must not stop the sink
-                self.errors += 1
-                if self.errors <= 5:
-                    log.exception("%s failed on an item", self.name)
+            items = [self._queue.get()]
+            if self.coalesce_s > 0.0 and items[0] is not None:
+                time.sleep(self.coalesce_s)
+                with contextlib.suppress(queue.Empty):
+                    while True:
+                        items.append(self._queue.get_nowait())
+            for item in items:
+                if item is None:
+                    return
+                try:
+                    self.handle(item)
+                    self.handled += 1
+                except Exception:  # one bad item must not stop the sink
+                    self.errors += 1
+                    if self.errors <= 5:
+                        log.exception("%s failed on an item", self.name)
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name=f"stabplat-{self.name}", daemon=True)
