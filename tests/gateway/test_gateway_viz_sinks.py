@@ -24,8 +24,8 @@ import websockets
 from gateway_helpers import free_port, make_settings, wait_for
 from mcap.reader import make_reader
 
-from gateway.cli import build_parser
-from gateway.export import SENSOR_COLUMNS, export_recording
+from gateway.cli import build_parser, main
+from gateway.export import SENSOR_COLUMNS
 from gateway.foxglove_server import SUBPROTOCOL
 from gateway.mcap_sink import TOPICS
 from gateway.recording import CHUNK_RX, RecordingReader
@@ -136,9 +136,12 @@ def test_live_mcap_has_every_channel_in_time_order(run: Run) -> None:
     assert run.counters["mcap"]["dropped"] == 0  # type: ignore[attr-defined]
 
 
-def test_export_mcap_and_csv_match_the_recording(run: Run) -> None:
+def test_export_mcap_and_csv_match_the_recording(
+    run: Run, capsys: pytest.CaptureFixture[str]
+) -> None:
     out_mcap, csv_dir = run.tmp / "export.mcap", run.tmp / "csv"
-    result = export_recording(run.stabrec, out_mcap, csv_dir)
+    assert main(["export", str(run.stabrec), str(out_mcap), "--csv", str(csv_dir)]) == 0
+    result = json.loads(capsys.readouterr().out)
     assert result["dropped"] == 0
     counts = _check_mcap(out_mcap)
     with RecordingReader(run.stabrec) as reader:
@@ -181,3 +184,14 @@ def test_foxglove_client_receives_attitude(run: Run) -> None:
     times = [f["t_ns"] for f in run.frames]
     assert times == sorted(times)
     assert abs(times[-1] / 1e9 - time.time()) < 60
+
+
+def test_export_refuses_what_is_not_a_recording(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bogus = tmp_path / "notes.stabrec"
+    bogus.write_bytes(b"not a recording at all")
+    assert main(["export", str(bogus), str(tmp_path / "out.mcap")]) == 2
+    assert "not a stabplat recording" in capsys.readouterr().out
+    assert not (tmp_path / "out.mcap").exists()
+    assert main(["export", str(bogus)]) == 2  # neither an MCAP nor --csv asked for
