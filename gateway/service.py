@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from gateway import audit, security, views
 from gateway import models as m
-from gateway import security, views
 from gateway.commands import CommandOutcome, CommandSender
 from gateway.errors import ConfigError, LinkOpenError, NotReadyError, SetpointLimitError
 from gateway.events import BoardEvents, board_mode_of
@@ -274,6 +274,9 @@ class Gateway:
                 self.zenoh = stack.enter_context(bridge)
                 self.pipeline.add_listener(bridge)  # a listener, like the others
                 self.events.add_sink(bridge.on_event)
+            # Every command's audit record (gateway.audit) goes out on the events key too.
+            audit.add_sink(self._publish_audit)
+            stack.callback(audit.remove_sink, self._publish_audit)
             stack.enter_context(self.pipeline)
             self._stack = stack.pop_all()
         log.info("gateway %s on %s", self.device, self.source_name)
@@ -281,6 +284,9 @@ class Gateway:
 
     def __exit__(self, *exc: object) -> None:
         self._stack.close()
+
+    def _publish_audit(self, record: dict[str, Any]) -> None:
+        self.events.publish(record)
 
     def attach(self, resource: AbstractContextManager[Any]) -> Any:
         """Enter ``resource`` now and close it with the gateway, before the parts it uses."""
