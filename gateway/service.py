@@ -270,6 +270,11 @@ class Gateway:
                     commands=self,
                     session_config=lambda: security.session_config(self.settings),
                     secured=self.settings.security.mode != "open",
+                    watch=(
+                        (lambda z: security.watch_subjects(z, self.settings, self.refusals))
+                        if self.settings.security.mode == "tls"
+                        else None
+                    ),
                 )
                 self.zenoh = stack.enter_context(bridge)
                 self.pipeline.add_listener(bridge)  # a listener, like the others

@@ -156,6 +156,7 @@ class ZenohBridge:
         commands: CommandPort,
         session_config: Callable[[], AbstractContextManager[zenoh.Config]] | None = None,
         secured: bool = False,
+        watch: Callable[[zenoh.Session], Any] | None = None,
     ) -> None:
         self.device = device
         self._settings = settings
@@ -163,6 +164,7 @@ class ZenohBridge:
         # control, and may hold a temporary file until the session is open).
         self._session_config = session_config or (lambda: nullcontext(zenoh_config(settings)))
         self._secured = secured  # commands reaching us passed Zenoh's access control
+        self._watch = watch
         self._publish = publish  # read on each use: PATCH /config changes it live
         self.views = views
         self.commands = commands
@@ -305,10 +307,8 @@ class ZenohBridge:
         self._declared.append(session.declare_queryable(f"{self.prefix}/config", self._on_config))
         self._declared.append(session.declare_queryable(f"{self.prefix}/state", self._on_state))
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
-        if self.gateway.settings.security.mode == "tls":
-            self._declared.append(
-                security.watch_subjects(session, self.gateway.settings, self.gateway.refusals)
-            )
+        if self._watch is not None:  # tls mode: who connects (gateway.security)
+            self._declared.append(self._watch(session))
 
     # --- publishing ---------------------------------------------------------------------------
 
