@@ -376,7 +376,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         sinks = _viz_sinks(args)
     except (RuntimeError, ValueError) as exc:
-        print(f"stabplat run: {exc}")
+        _say(str(exc))
         return 2
     logging.basicConfig(
         level=settings.log_level,
@@ -395,7 +395,7 @@ def run(args: argparse.Namespace) -> int:
         for warning in check(settings):
             log.warning("SECURITY: %s", warning)
     except SecurityConfigError as exc:
-        print(f"stabplat run: refusing to start: {exc}")
+        _say(f"refusing to start: {exc}")
         return 2
     sec = settings.security
     if sec.mode != "open":
@@ -461,7 +461,7 @@ def run(args: argparse.Namespace) -> int:
     server.run()  # the lifespan opens and closes the gateway
     startup = app.state.startup
     if startup is not None and startup.error is not None:
-        print(f"stabplat run: the gateway did not start: {startup.error}")
+        _say(f"the gateway did not start: {startup.error}")
         _exit_now(1)
     # Not started and not asked to stop: the start-up failed (uvicorn said why, in one line).
     _exit_now(0 if server.started or server.stop_signals else 1)

@@ -52,5 +52,6 @@ def test_a_port_without_a_recognisable_name_is_refused_with_the_remedy(
     settings = load_settings({"config_file": str(tmp_path / "a.toml"), "device": "mast1",
                               "serial": {"port": "/0"}})
     assert settings.device_name == "mast1"  # --device is the way out
+    (tmp_path / "a.toml").write_text("")  # an explicit --config must exist
     assert main(["run", "--port", "/0", "--config", str(tmp_path / "a.toml")]) == 2
-    assert "--device NAME" in capsys.readouterr().out
+    assert "--device NAME" in capsys.readouterr().err

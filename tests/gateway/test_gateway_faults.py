@@ -103,7 +103,8 @@ def test_nan_infinity_and_overflow_are_a_json_422_naming_the_field(
 
 def test_a_422_never_echoes_the_input(served: tuple[Served, FakeBoard]) -> None:
     s, _ = served
-    body = {"mode": "x" * 200_000, "k" * 100_000: 1}
+    # Under the body cap (security.max_body_bytes, 64 KiB), so the validator sees it whole.
+    body = {"mode": "x" * 40_000, "k" * 20_000: 1}
     r = s.client.put("/setpoint", json=body)
     assert r.status_code == 422
     assert len(r.content) < 4000, len(r.content)

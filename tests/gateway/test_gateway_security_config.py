@@ -106,9 +106,10 @@ def test_a_given_zenoh_config_that_allows_by_default_is_refused(tmp_path: Path) 
 def test_stabplat_run_refuses_a_contradiction_before_opening_anything(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    (tmp_path / "none.toml").write_text("")  # an explicit --config must exist
     code = main(["run", "--config", str(tmp_path / "none.toml"), "--security", "token"])
     assert code == 2
-    assert "refusing to start" in capsys.readouterr().out
+    assert "refusing to start" in capsys.readouterr().err
 
 
 def test_token_mode_session_config_and_dictionary(tmp_path: Path) -> None:

@@ -279,6 +279,7 @@ def test_stabplat_run_in_tls_mode_serves_https_and_mutual_tls(
     lab = pki["lab"]
     http, zport = free_port(), free_port()
     endpoint = f"tls/localhost:{zport}"
+    (tmp_path / "s.toml").write_text("")  # an explicit --config must exist
     proc = subprocess.Popen(
         [sys.executable, "-m", "gateway.cli", "run", "--config", str(tmp_path / "s.toml"),
          "--device", DEVICE, "--http", f"127.0.0.1:{http}", "--zenoh-listen", endpoint,
