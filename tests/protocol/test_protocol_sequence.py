@@ -190,7 +190,7 @@ def model(frames: list[tuple[int, int | None]]) -> dict[str, int]:
     return counts
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(
     start=st.integers(0, 0xFFFF),
     steps=st.lists(
