@@ -36,6 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=5000.0, help="sample rate, Hz")
     parser.add_argument("--scenarios", default=",".join(SCENARIOS),
                         help=f"comma-separated, from {', '.join(SCENARIOS)}")
+    parser.add_argument("--reference-hz", type=float, default=5.0,
+                        help="attitude reference rate (the gateway's default: 5)")
     parser.add_argument("--reference-azimuth", action="store_true",
                         help="the references anchor the azimuth too (default: tilt only, "
                         "as the gateway sends them)")
@@ -52,7 +54,11 @@ def main(argv: list[str] | None = None) -> int:
     for scenario in wanted:
         common = {"seed": args.seed, "duration_s": args.duration, "rate_hz": args.rate}
         closed = run_pointing(
-            scenario, feedback=True, reference_azimuth=args.reference_azimuth, **common
+            scenario,
+            feedback=True,
+            reference_azimuth=args.reference_azimuth,
+            reference_hz=args.reference_hz,
+            **common,
         ).summary(args.from_s)
         opened = run_pointing(scenario, feedback=False, estimate=False, **common)
         open_tilt = opened.summary(args.from_s).tilt_rms_deg

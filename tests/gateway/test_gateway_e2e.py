@@ -245,14 +245,19 @@ def test_rest_example_points_the_simulated_platform(tmp_path: Path) -> None:
 
 
 def test_drift_estimate_goes_back_to_the_board_when_enabled(tmp_path: Path) -> None:
+    from gateway.feedback import FeedbackGate
     from gateway.service import Gateway
 
     settings = make_settings(
         tmp_path, commands={"send_drift_correction": True}, publish={"drift_hz": 5.0}
     )
     with Gateway(settings, zenoh=False) as gw:
+        # a wide drift gate, so that the estimate is trusted within seconds (the default,
+        # 0.01 °/s, takes the better part of a minute)
+        gw.feedback_gate = FeedbackGate(max_drift_sigma_dps=0.05)
         board = gw.sim_board
         assert board is not None
+        wait_for(lambda: board.references_applied > 0, timeout=20)  # on by default
         wait_for(lambda: np.any(board.engine.drift_correction != 0.0), timeout=20)
         sent = np.array(board.engine.drift_correction)
         estimate = np.array(gw.drift().drift_dps) if gw.drift() else None

@@ -21,6 +21,7 @@ import zenoh
 from gateway_helpers import make_settings, serve, wait_for
 
 from gateway.errors import RecordingError
+from gateway.feedback import FeedbackGate
 from gateway.recording import (
     CHUNK_GAP,
     CHUNK_RX,
@@ -259,8 +260,14 @@ def test_record_flag_maps_onto_settings(tmp_path: Path) -> None:
 
 
 def test_drift_correction_switches_on_and_off_live(tmp_path: Path) -> None:
-    settings = make_settings(tmp_path, publish={"drift_hz": 5.0})
+    settings = make_settings(
+        tmp_path,
+        publish={"drift_hz": 5.0},
+        commands={"send_drift_correction": False, "send_attitude_reference": False},
+    )
     with Gateway(settings, zenoh=False) as gw:
+        # a wide drift gate, so that the estimate is trusted within seconds
+        gw.feedback_gate = FeedbackGate(max_drift_sigma_dps=0.05)
         board = gw.sim_board
         assert board is not None
         wait_for(lambda: gw.attitude() is not None, timeout=20)
