@@ -36,7 +36,7 @@ class FeedbackGate:
     pitch 1-σ at most ``max_tilt_sigma_deg``.
     """
 
-    max_tilt_sigma_deg: float = 2.0
+    max_tilt_sigma_deg: float = 5.0
     max_drift_sigma_dps: float = 0.01
     max_drift_dps: float = 1.0
 
