@@ -11,5 +11,5 @@ router = APIRouter(tags=["capabilities"])
 
 
 @router.get("/capabilities", response_model=Capabilities)
-def get_capabilities(gateway: GatewayDep) -> Capabilities:
+async def get_capabilities(gateway: GatewayDep) -> Capabilities:
     return gateway.capabilities()

@@ -15,7 +15,7 @@ __all__ = ["GatewayDep", "Authorized", "get_gateway", "require_token"]
 _bearer = HTTPBearer(auto_error=False, description="the token configured with --token")
 
 
-def get_gateway(request: Request) -> Gateway:
+async def get_gateway(request: Request) -> Gateway:  # async: no threadpool hop per request
     gateway = getattr(request.app.state, "gateway", None)
     if gateway is None:
         startup = getattr(request.app.state, "startup", None)

@@ -30,5 +30,5 @@ async def put_setpoint(request: SetpointRequest, gateway: GatewayDep) -> Command
 
 
 @router.get("/setpoint", response_model=Commanded | None)
-def get_setpoint(gateway: GatewayDep) -> Commanded | None:
+async def get_setpoint(gateway: GatewayDep) -> Commanded | None:
     return gateway.commanded

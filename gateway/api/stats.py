@@ -11,5 +11,5 @@ router = APIRouter(tags=["stats"])
 
 
 @router.get("/stats", response_model=Stats)
-def get_stats(gateway: GatewayDep) -> Stats:
+async def get_stats(gateway: GatewayDep) -> Stats:
     return gateway.stats()
