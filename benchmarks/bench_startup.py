@@ -103,7 +103,8 @@ def main(argv: list[str]) -> int:
         rest = statistics.median(r for r, _ in runs)
         attitude = statistics.median(a for _, a in runs)
         print(f"startup.{name} rest_s={rest:.2f} attitude_s={attitude:.2f}")
-        if attitude != attitude:
+        if attitude != attitude:  # nan: some launch never showed an attitude
+            print(f"startup.error no attitude within {args.timeout:g} s ({name})", file=sys.stderr)
             status = 1
     return status
 
