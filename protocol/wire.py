@@ -305,6 +305,7 @@ PAYLOAD_FIELDS: dict[MsgType, tuple[struct.Struct, tuple[str, ...]]] = {
     MsgType.HEARTBEAT: (_HEARTBEAT, ("counter",)),
     MsgType.DRIFT_CORRECTION: (_DRIFT, ("drift[0]", "drift[1]", "drift[2]")),
     MsgType.MODE_COMMAND: (_MODE, ("action",)),
+    MsgType.ATTITUDE_REFERENCE: (_REFERENCE, ("ticks", "q[0]", "q[1]", "q[2]", "q[3]", "flags")),
 }  # fmt: skip
 
 

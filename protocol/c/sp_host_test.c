@@ -97,6 +97,12 @@ static void write_message(void *context, const sp_message *m)
     case SP_MODE_COMMAND:
         emit(s, " %lu", m->u.mode_command.action, 0, 0);
         break;
+    case SP_ATTITUDE_REFERENCE:
+        emit(s, " %lu", m->u.attitude_reference.ticks, 0, 0);
+        for (j = 0; j < 4; j++)
+            emit_signed(s, (long)m->u.attitude_reference.q[j]);
+        emit(s, " %lu", m->u.attitude_reference.flags, 0, 0);
+        break;
     default:
         break;
     }
@@ -257,6 +263,14 @@ size_t sp_test_encode(unsigned type, unsigned seq, const long long *v, size_t nv
         if (nv != 1)
             return 0;
         m.u.mode_command.action = (uint16_t)v[0];
+        break;
+    case SP_ATTITUDE_REFERENCE:
+        if (nv != 6)
+            return 0;
+        m.u.attitude_reference.ticks = (uint32_t)v[0];
+        for (i = 0; i < 4; i++)
+            m.u.attitude_reference.q[i] = (int32_t)v[1 + i];
+        m.u.attitude_reference.flags = (uint16_t)v[5];
         break;
     default:
         return 0;

@@ -294,6 +294,29 @@ static size_t encode_mode_command(const sp_message *m, sp_octet *p)
     return 1;
 }
 
+static int decode_attitude_reference(const sp_octet *p, size_t len, sp_message *m)
+{
+    size_t i;
+    (void)len;
+    m->u.attitude_reference.ticks = get_u32(p);
+    for (i = 0; i < 4; i++)
+        m->u.attitude_reference.q[i] = get_i32(p + 4 + 4 * i);
+    m->u.attitude_reference.flags = (uint16_t)get_u8(p + 20);
+    return (m->u.attitude_reference.flags & ~1u) ? SP_BAD_VALUE : 0;
+}
+
+static size_t encode_attitude_reference(const sp_message *m, sp_octet *p)
+{
+    size_t i;
+    if (m->u.attitude_reference.flags & ~1u)
+        return 0;
+    put_u32(p, m->u.attitude_reference.ticks);
+    for (i = 0; i < 4; i++)
+        put_i32(p + 4 + 4 * i, m->u.attitude_reference.q[i]);
+    put_u8(p + 20, m->u.attitude_reference.flags);
+    return 21;
+}
+
 /* The message table (§6): type, payload length (0: variable, checked by decode), codecs. */
 typedef struct {
     uint16_t type;
@@ -313,6 +336,7 @@ static const sp_message_desc sp_messages[] = {
     {SP_HEARTBEAT, 4, decode_heartbeat, encode_heartbeat},
     {SP_DRIFT_CORRECTION, 12, decode_drift, encode_drift},
     {SP_MODE_COMMAND, 1, decode_mode_command, encode_mode_command},
+    {SP_ATTITUDE_REFERENCE, 21, decode_attitude_reference, encode_attitude_reference},
 };
 
 static const sp_message_desc *find_message(uint32_t type)
