@@ -103,10 +103,14 @@ def test_client_mode_without_a_router_serves_rest_and_stops_with_a_command_in_fl
     args = ["--zenoh-connect", f"tcp/127.0.0.1:{closed}", "--port", str(tmp_path / "ttyGONE"),
             "--access-log"]  # fmt: skip
     with _gateway(args, env, http) as proc:
-        health = _answers(http)
-        assert health is not None and health.status_code == 503
-        reasons = health.json()["reasons"]
-        assert f"waiting for the Zenoh router at tcp/127.0.0.1:{closed}" in reasons, reasons
+        waiting = f"waiting for the Zenoh router at tcp/127.0.0.1:{closed}"
+
+        def says_waiting() -> httpx.Response | None:
+            h = _answers(http)  # "starting: ..." first, while the gateway is built
+            return h if h is not None and waiting in h.json().get("reasons", []) else None
+
+        health = wait_for(says_waiting, timeout=60, interval=0.2)
+        assert health.status_code == 503
         assert health.json()["link_up"] is False
         in_flight = threading.Thread(
             target=lambda: _post_quietly(f"http://127.0.0.1:{http}/mode", {"action": "arm"}),

@@ -178,8 +178,22 @@ _ACTIONS: dict[str, tuple[list[str], Any]] = {
 }
 
 
+def _check_realign(client: Any, board: Any, where: str, example: dict[str, Any]) -> None:
+    """realign: one attitude reference reaches the board (the periodic ones are off here), once
+    the estimator is trusted (503 not_ready while it aligns)."""
+    applied = board.references_applied
+    r = wait_for(
+        lambda: (x := client.post("/mode", json=example)).status_code != 503 and (x,), timeout=30
+    )[0]
+    assert r.status_code == 200, (where, example, r.text)
+    wait_for(lambda: board.references_applied > applied)
+
+
 def _check_mode(client: Any, board: Any, where: str, example: dict[str, Any]) -> None:
     action = example["action"]
+    if action == "realign":
+        _check_realign(client, board, where, example)
+        return
     assert action in _ACTIONS, (
         f"{where}: no check of what action {action!r} does: add it to _ACTIONS")
     before, reached = _ACTIONS[action]
@@ -223,7 +237,10 @@ def _check_config(client: Any, gateway: Gateway, where: str, example: dict[str, 
 def test_every_request_example_in_the_docs_is_accepted_and_takes_effect(
     tmp_path: Path,
 ) -> None:
-    settings = make_settings(tmp_path, simulator={"rate_hz": 1000.0})
+    # The periodic attitude reference off, so that realign's one reference can be seen.
+    settings = make_settings(
+        tmp_path, simulator={"rate_hz": 1000.0}, commands={"send_attitude_reference": False}
+    )
     with serve(settings, _factory) as served:
         client, gateway = served.client, served.gateway
         board = gateway.sim_board
@@ -233,7 +250,7 @@ def test_every_request_example_in_the_docs_is_accepted_and_takes_effect(
         kinds = [kind for _, _, kind in examples]
         # the extraction found the requests the docs are known to show (more may be added)
         assert kinds.count("setpoint") >= 3 and kinds.count("config") >= 2, examples
-        assert {o["action"] for _, o, kind in examples if kind == "mode"} >= set(_ACTIONS)
+        assert {o["action"] for _, o, kind in examples if kind == "mode"} >= {*_ACTIONS, "realign"}
         wait_for(lambda: client.get("/health").json()["link_up"])
         for where, obj, kind in examples:
             if kind == "mode":

@@ -113,7 +113,14 @@ def test_ttl_expiry_clears_the_setpoint_in_force(tmp_path: Path) -> None:
 def test_heartbeat_loss_is_one_event_on_zenoh_and_a_409_names_the_remedy(
     tmp_path: Path,
 ) -> None:
-    settings = make_settings(tmp_path, device="ev1", simulator={"scenario": "static"})
+    # Pointing feedback off: any command resets the board's heartbeat timer (protocol §8.4),
+    # and the 5 Hz attitude references would keep it from ever missing the heartbeats.
+    settings = make_settings(
+        tmp_path,
+        device="ev1",
+        simulator={"scenario": "static"},
+        commands={"send_attitude_reference": False, "send_drift_correction": False},
+    )
     with (
         serve(settings) as served,
         _client(served.zenoh_endpoint) as session,

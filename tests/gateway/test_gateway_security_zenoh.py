@@ -291,11 +291,12 @@ def test_stabplat_run_in_tls_mode_serves_https_and_mutual_tls(
     try:
         with httpx.Client(base_url=f"https://127.0.0.1:{http}", verify=verify, timeout=5) as c:
 
-            def answers() -> bool:
+            def answers() -> bool:  # and the gateway runs (REST answers while it starts)
                 try:
-                    return c.get("/health").status_code in (200, 503)
+                    reasons = c.get("/health").json().get("reasons", [])
                 except httpx.HTTPError:
                     return proc.poll() is not None  # stop waiting if it died
+                return not any(r.startswith("starting") for r in reasons)
 
             wait_for(answers, timeout=90, interval=0.2)
             assert proc.poll() is None
