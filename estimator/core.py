@@ -58,7 +58,9 @@ class Estimate:
     ``t (M,)`` s; ``q (M, 4)`` platform → ENU, scalar first; ``euler_deg (M, 3)`` roll, pitch,
     azimuth (gimbal order); ``sigma_deg (M, 3)`` their 1-σ; ``rate (M, 3)`` rad/s, gyro rate
     minus the drift estimate (inertial, platform frame); ``drift (M, 3)`` rad/s, the gyro drift
-    estimate (platform frame).
+    estimate (platform frame); ``tilt_sigma_deg (M,)`` the 1-σ of the tilt error (the angle
+    between the true and the estimated vertical, blind to azimuth): the RMS it should have,
+    ``√(σ_E² + σ_N²)`` of the horizontal attitude error.
     """
 
     t: FloatArray
@@ -67,6 +69,7 @@ class Estimate:
     sigma_deg: FloatArray
     rate: FloatArray
     drift: FloatArray
+    tilt_sigma_deg: FloatArray
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -74,7 +77,7 @@ class Estimate:
     @classmethod
     def empty(cls) -> Estimate:
         z3 = np.zeros((0, 3))
-        return cls(np.zeros(0), np.zeros((0, 4)), z3, z3.copy(), z3.copy(), z3.copy())
+        return cls(np.zeros(0), np.zeros((0, 4)), z3, z3.copy(), z3.copy(), z3.copy(), np.zeros(0))
 
     @classmethod
     def concatenate(cls, parts: list[Estimate]) -> Estimate:
@@ -220,7 +223,8 @@ class Estimator(ABC):
     @abstractmethod
     def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
         """End of block ``b``: set ``self._q`` (start of the next block), ``self._drift``
-        (rad/s, for the next block) and ``self._sigma`` (roll, pitch, azimuth 1-σ, rad)."""
+        (rad/s, for the next block), ``self._sigma`` (roll, pitch, azimuth 1-σ, rad) and
+        ``self._tilt_sigma`` (rad)."""
 
     # --- public API ------------------------------------------------------------------------
     def reset(self) -> None:
@@ -229,6 +233,7 @@ class Estimator(ABC):
         self._drift = np.zeros(3)
         self._gain = np.eye(3)  # A: true rate ≈ A (gyro − drift), scale and misalignment
         self._sigma = np.full(3, math.pi)
+        self._tilt_sigma = math.pi  # rad, 1-σ of the tilt error (Estimate.tilt_sigma_deg)
         self._t_last: float | None = None
         self._t0: float | None = None
         # the samples of the incomplete last block as the block arrays hold them (gyro, centre
@@ -365,6 +370,7 @@ class Estimator(ABC):
         gain = np.empty((nb, 3, 3))
         gsens = np.empty((nb, 3, 3))
         sigma = np.empty((nb, 3))
+        tilt_sigma = np.empty(nb)
         earth = self.earth_rate_ref
         for b in range(nb):
             full = blocks.count[b] == k
@@ -376,6 +382,7 @@ class Estimator(ABC):
             beta[b], gsens[b] = self._drift_parts()
             gain[b] = self._gain
             sigma[b] = self._sigma
+            tilt_sigma[b] = self._tilt_sigma
             if not full:
                 break  # the last, incomplete block: outputs only, kept as pending
             half = k // 2 - 1 if k > 1 else 0
@@ -402,4 +409,5 @@ class Estimator(ABC):
         q, euler_deg, sigma_deg, rate, drift = estimate_rows(
             blocks.S, blocks.tau, blocks.C, blocks.A, blocks.B, blocks.gyro, beta, gain, gsens,
             blocks.F, blocks.f, q_start, sigma, earth, first, n)
-        return Estimate(tt, q, euler_deg, sigma_deg, rate, drift)
+        tilt_sigma_deg = np.degrees(np.repeat(tilt_sigma, k)[first:n])
+        return Estimate(tt, q, euler_deg, sigma_deg, rate, drift, tilt_sigma_deg)

@@ -467,6 +467,7 @@ class _AlignedEstimator(Estimator):
         super()._start(blocks, b)
         self._reset_filter()
         self._sigma = self._open_loop_sigma(0.0)
+        self._tilt_sigma = math.sqrt(2.0) * float(self._sigma[0])
 
     def _level(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> FloatArray:
         """During alignment: rotate ``q_end`` so the averaged gravity (ENU) is vertical (eq. 1)."""
@@ -503,9 +504,11 @@ class GyroEstimator(_AlignedEstimator):
         if self._t_elapsed <= self.align_s:
             self._q = self._level(blocks, b, q_mid, q_end)
             self._sigma = self._open_loop_sigma(0.0)
+            self._tilt_sigma = math.sqrt(2.0) * float(self._sigma[0])
         else:
             self._q = q_end
             self._sigma = self._open_loop_sigma(self._t_elapsed - self.align_s)
+            self._tilt_sigma = math.sqrt(2.0) * float(self._sigma[0])
 
 
 class PaperEstimator(_AlignedEstimator):
@@ -545,6 +548,7 @@ class PaperEstimator(_AlignedEstimator):
         if self._t_elapsed <= self.align_s:
             self._q = self._level(blocks, b, q_mid, q_end)
             self._sigma = self._open_loop_sigma(0.0)
+            self._tilt_sigma = math.sqrt(2.0) * float(self._sigma[0])
             return
         a = math.exp(-dt / self.rate_tau_s)
         phi = np.eye(6)
@@ -577,6 +581,7 @@ class PaperEstimator(_AlignedEstimator):
         self.kf.x[0:3] = 0.0
         self._q = q_end
         self._sigma = self._open_loop_sigma(self._t_elapsed - self.align_s)
+        self._tilt_sigma = math.sqrt(2.0) * float(self._sigma[0])
 
 
 class StabplatEstimator(Estimator):
@@ -696,6 +701,7 @@ class StabplatEstimator(Estimator):
             self._f_ref = self._f_leak_ref.copy()
         self.kf.P[0, 0] = self.kf.P[1, 1] = tilt0**2
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
+        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
 
     def _gravity_update(
         self,
@@ -783,6 +789,7 @@ class StabplatEstimator(Estimator):
             self.kf.update(np.zeros((2, 1)), R=np.eye(2) * max(var, 1e-12), H=hz)
             self.kf.x[:] = 0.0  # the nominal is already level: keep only the covariance
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
+        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
 
     @property
     def drift_sigma(self) -> FloatArray:
@@ -926,6 +933,7 @@ class StabplatEstimator(Estimator):
             self._q = q_end
             self._drift = self._bias + self._gm + self._gsens @ f_plat
             self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
+            self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
             return
         zz = np.concatenate(z_rows)
         hh = np.vstack(h_rows)
@@ -950,3 +958,4 @@ class StabplatEstimator(Estimator):
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
+        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))

@@ -17,7 +17,8 @@ __all__ = ["build_parser", "main"]
 # Modules that contribute subcommands, in the order they appear in --help.
 _COMMAND_MODULES = (
     "simulator.cli",  # sim
-    "estimator.cli",  # estimate, eval
+    "estimator.cli",  # estimate
+    "evaluation.cli",  # eval
     "gateway.run_cli",  # run
     "gateway.bench_cli",  # bench
 )

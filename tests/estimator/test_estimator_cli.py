@@ -131,7 +131,7 @@ def test_score_coverage_and_normalised_error_of_a_known_error() -> None:
     """A constant roll error of 0.5° against σ = 1° is inside 2σ at every sample and has a
     normalised error of 0.25; the same error against σ = 0.2° is outside everywhere, 6.25."""
     from estimator import quaternion as quat
-    from estimator.evaluation import score
+    from evaluation.simulated import score
 
     n = 200
     e = np.stack([np.zeros(n), np.radians(np.linspace(-10.0, 10.0, n)),

@@ -81,7 +81,7 @@ def test_sigma_is_honest_on_a_slew(sim_run: Any) -> None:
 
 def test_triad_mode_at_100_hz_beats_vqf(sim_run: Any) -> None:
     # an ordinary 6-axis IMU: centre triad only, 100 Hz, no truth to start, same parameters
-    from estimator.peers import run_peer
+    from evaluation.peers import run_peer
 
     run = sim_run("slew", 30.0, 1, 100.0)
     triad = 0.5 * (run.acc[:, 0::2] + run.acc[:, 1::2])

@@ -1,13 +1,13 @@
 """Scoring against simulator truth, and the comparison table in the shape of the paper's Table 1.
 
 :func:`evaluate` runs the simulator once and every method on the same samples: ours on the six
-accelerometers, the peers (:mod:`estimator.peers`) on the pair-averaged triad. Errors are the
+accelerometers, the peers (:mod:`evaluation.peers`) on the pair-averaged triad. Errors are the
 gimbal-angle differences (roll, pitch, azimuth, wrapped to ±180°) and the *tilt* error, the angle
 between the true and the estimated vertical (blind to azimuth, the honest measure of levelling).
 Scores skip the first ``skip_s`` (the 1 s alignment every method is allowed). Our methods are
 given the true initial azimuth (the gimbal encoders know it on a real platform); a peer gets
 its heading aligned to the truth once, at ``peer_heading_s`` = 5 s, after Fusion's start-up
-phase (:func:`estimator.peers.align_heading`).
+phase (:func:`evaluation.peers.align_heading`).
 This module runs no I/O beyond what the simulator does.
 """
 from __future__ import annotations
@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
-from .api import METHODS, make_estimator
-from .core import Estimate
-from .sixacc import pair_average
-from .tilt import tilt_angle
+from estimator import quaternion as quat
+from estimator.api import METHODS, make_estimator
+from estimator.core import Estimate
+from estimator.sixacc import pair_average
+from estimator.tilt import tilt_angle
 
 __all__ = [
     "Score",

@@ -11,7 +11,7 @@
   (200 Hz by default, a common IMU rate: the mean rate over a block gives the same rotation as
   its samples up to coning terms far below the errors compared).
 
-Conventions checked (tests/estimator/test_peers.py): all five return scalar-first quaternions
+Conventions checked (tests/evaluation/test_evaluation_peers.py): all five return scalar-first quaternions
 mapping sensor to earth axes; ``vqf`` and ``fusion`` (with ``CONVENTION_ENU``) use ENU, and so do
 ``ahrs``' Madgwick and Mahony for an accelerometer that reads +g up. None of them knows the
 initial azimuth, so :func:`align_heading` rotates each output about the vertical so that its
@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import quaternion as quat
+from estimator import quaternion as quat
 
-__all__ = ["PEERS", "PeerResult", "run_peer", "align_heading", "available_peers"]
+__all__ = ["PEERS", "PeerResult", "run_peer", "align_heading", "available_peers", "missing_peers"]
 
 FloatArray = NDArray[np.float64]
 
@@ -121,6 +121,12 @@ def available_peers() -> list[str]:
     mods = {"vqf": "vqf", "fusion": "imufusion", "madgwick": "ahrs", "mahony": "ahrs",
             "ekf": "ahrs"}
     return [n for n, m in mods.items() if importlib.util.find_spec(m) is not None]
+
+
+def missing_peers() -> list[str]:
+    """Names of the peers whose package is not installed (the `compare` extra brings them)."""
+    have = set(available_peers())
+    return [n for n in PEERS if n not in have]
 
 
 def run_peer(

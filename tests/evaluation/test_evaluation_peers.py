@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from estimator import quaternion as quat
-from estimator.peers import align_heading, available_peers, run_peer
+from evaluation.peers import align_heading, available_peers, run_peer
 from estimator.tilt import tilt_angle
 
 PEER_TILT_TOL_DEG = 0.05
