@@ -434,8 +434,10 @@ class RestWindow:
         # resolves the two look alike and a zero-rate update would pull the drift estimate to
         # zero (the static seed-5 failure, docs/estimator.md). Every axis must reject it: at
         # a gimbal stop (one or two axes held by it, the rest by the servo) the axes that do
-        # were seen to be not at rest either (static seeds 2 and 4)
-        resolved = np.abs(mean_rate - servo_rate) >= limit
+        # were seen to be not at rest either (static seeds 2 and 4). The alternative predicts
+        # servo_rate exactly, so it is rejected on the noise alone: the drift's uncertainty
+        # (which stays at its prior about the vertical) is not part of that test
+        resolved = np.abs(mean_rate - servo_rate) >= 3.0 * noise
         return resolved if bool(resolved.all()) else none
 
 
@@ -671,6 +673,11 @@ class StabplatEstimator(Estimator):
         self._f_sq = 0.0
         self._align_count = 0
         self._align_blocks = 0
+        # what the alignment second says about this IMU (_learn_from_alignment)
+        self._al_gyro = np.zeros(3)
+        self._al_f_var = 0.0
+        self._al_f_norm = 0.0
+        self._g_ref = self.gravity
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
         # per-sample noise variance of each pair term s_i = Δa_i / (2 L_i) and of the gyros
@@ -766,6 +773,9 @@ class StabplatEstimator(Estimator):
         self._f_sq += np.sum(f_ref[:2] ** 2) * n
         self._align_count += n
         self._align_blocks += 1
+        self._al_gyro += blocks.gyro_mean[b] * n
+        self._al_f_var += float(blocks.f_std[b]) ** 2 / 3.0 * n
+        self._al_f_norm += float(np.linalg.norm(blocks.f_mean[b])) * n
         corr = levelling_rotation(self._f_sum)
         self._f_sum = quat.rotate(corr, self._f_sum)
         self._q = quat.multiply(corr, q_end)
@@ -784,12 +794,51 @@ class StabplatEstimator(Estimator):
         p[0, 0] = p[1, 1] = (max(var, 1e-12) + (m.acc_bias_sigma / self.gravity) ** 2
                              + m.acc_misalignment_sigma**2)
         if self._t_elapsed + float(blocks.duration[b]) > self.align_s:  # the last block
+            self._learn_from_alignment(six, int(blocks.count[b]), q_end)
             p[0, 0] = p[1, 1] = math.radians(10.0) ** 2
             _, hz, _ = gravity_measurement(f_plat, self._q, self.gravity)
             self.kf.update(np.zeros((2, 1)), R=np.eye(2) * max(var, 1e-12), H=hz)
             self.kf.x[:] = 0.0  # the nominal is already level: keep only the covariance
         self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
         self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+
+    def _learn_from_alignment(self, six: bool, per_block: int, q: FloatArray) -> None:
+        """What the alignment second says about the IMU, used from then on (docs/estimator.md,
+        "Parameters from the data"): one parameter set fits every IMU only if the sensor's own
+        facts come from its data.
+
+        - *Noise stays the model's.* The spread inside a block bounds the white noise from
+          above, and a MEMS IMU is far quieter than this board's ADC steps (0.05 m/s² and
+          0.1 °/s per sample against 0.29 m/s² and 0.3 °/s), but using it (in the gravity
+          noise, the |f| test or the gyros' process noise) made every real trial worse
+          (BROAD's undisturbed mean 1.05° → 1.46°): there the model's excess stands for what
+          is not modelled (MEMS bias instability, vertical accelerations read as horizontal
+          ones by the |f| test). So only the two facts below are learnt.
+        - *Gravity as this IMU sees it.* An accelerometer scale error of 1 % makes ``|f|``
+          read 0.1 m/s² above g at rest, which the disturbance test would take for a sustained
+          acceleration for ever: the reference for ``|f| − g`` is the aligned mean ``|f|``
+          when it is within 3 % of g and the alignment was quiet.
+        - *Gyro bias prior.* The gyro mean minus the Earth rate is the bias plus any motion;
+          where it exceeds the model's prior (a MEMS gyro's offset of 0.5 °/s against this
+          board's 0.05 °/s) the prior is widened to it per axis (capped at 3 °/s), so that
+          the rest and gravity updates can pull the bias there. A servo-held platform reads
+          the Earth rate and widens nothing.
+        """
+        n = max(self._align_count, 1)
+        k = max(per_block, 2)
+        unbias = k / (k - 1.0)  # a block's spread is about its own mean
+        f_sample = math.sqrt(self._al_f_var / n * unbias)
+        f_norm = self._al_f_norm / n
+        quiet = f_sample < 0.02 * self.gravity
+        if quiet and abs(f_norm - self.gravity) < 0.03 * self.gravity:
+            self._g_ref = f_norm
+        earth_plat = quat.to_matrix1(q).T @ self.earth_rate_ref
+        seen = np.abs(self._al_gyro / n - earth_plat)
+        cap = math.radians(3.0)
+        for i in range(3):
+            var = min(float(seen[i]), cap) ** 2
+            if var > self.kf.P[3 + i, 3 + i]:
+                self.kf.P[3 + i, 3 + i] = var
 
     @property
     def drift_sigma(self) -> FloatArray:
@@ -851,14 +900,14 @@ class StabplatEstimator(Estimator):
         self._g_sum += f_ref * n
         self._g_n += n
         self._g_dt += dt
-        self._g_excess += abs(math.sqrt(float(f_grav @ f_grav)) - self.gravity) * dt
+        self._g_excess += abs(math.sqrt(float(f_grav @ f_grav)) - self._g_ref) * dt
         if self._g_dt >= self.gravity_window_s - 1e-9:
             self._gravity_update(r_mid, f_grav, six, z_rows, h_rows, r_diag, p)
 
         j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
         kron_f = j[:, 6:15]  # ∂(G f)/∂vec(G) = kron(I, f_gᵀ)
         # 2. zero-rate update at rest: gyro = Rᵀ ω_ie + drift (eq. 6 with ω_pb = 0)
-        quiet = self.use_zero_rate and rest_detected(blocks, b, self.gravity, m, self.rate_hz)
+        quiet = self.use_zero_rate and rest_detected(blocks, b, self._g_ref, m, self.rate_hz)
         self._rest_window.push(quiet, blocks.f_mean[b], blocks.gyro_mean[b], dt)
         r_t = r_mid.T
         earth_plat = r_t @ self.earth_rate_ref

@@ -294,6 +294,7 @@ def _split_methods(spec: str | None) -> tuple[list[str], list[str]]:
     """``--methods a,b,c`` as (our methods, peers); ``None`` is all of ours and every installed
     peer. Unknown names and peers that are not installed are errors that name them."""
     from estimator.api import METHODS
+
     from .peers import PEERS, available_peers
 
     if spec is None:

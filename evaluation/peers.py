@@ -11,11 +11,11 @@
   (200 Hz by default, a common IMU rate: the mean rate over a block gives the same rotation as
   its samples up to coning terms far below the errors compared).
 
-Conventions checked (tests/evaluation/test_evaluation_peers.py): all five return scalar-first quaternions
-mapping sensor to earth axes; ``vqf`` and ``fusion`` (with ``CONVENTION_ENU``) use ENU, and so do
-``ahrs``' Madgwick and Mahony for an accelerometer that reads +g up. None of them knows the
-initial azimuth, so :func:`align_heading` rotates each output about the vertical so that its
-heading matches a reference at one instant (the evaluation uses the truth at t = 1 s).
+Conventions checked (tests/evaluation/test_evaluation_peers.py): all five return scalar-first
+quaternions mapping sensor to earth axes; ``vqf`` and ``fusion`` (with ``CONVENTION_ENU``) use
+ENU, and so do ``ahrs``' Madgwick and Mahony for an accelerometer that reads +g up. None of them
+knows the initial azimuth, so :func:`align_heading` rotates each output about the vertical so
+that its heading matches a reference at one instant (the evaluation uses the truth at t = 1 s).
 Imports of the peer packages happen inside the functions: they are optional (``.[compare]``).
 """
 from __future__ import annotations

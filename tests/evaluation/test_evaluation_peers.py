@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from estimator import quaternion as quat
-from evaluation.peers import align_heading, available_peers, run_peer
 from estimator.tilt import tilt_angle
+from evaluation.peers import align_heading, available_peers, run_peer
 
 PEER_TILT_TOL_DEG = 0.05
 
