@@ -29,8 +29,8 @@ bench: $(VENV)/.installed-test
 	$(BIN)/stabplat bench all
 
 lint: $(VENV)/.installed-test
-	$(BIN)/ruff check gateway estimator protocol simulator tests benchmarks
-	$(BIN)/mypy gateway estimator protocol simulator
+	$(BIN)/ruff check gateway estimator evaluation protocol simulator tests benchmarks
+	$(BIN)/mypy gateway estimator evaluation protocol simulator
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
