@@ -157,11 +157,26 @@ def skew(v: FloatArray) -> FloatArray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-NX = 54  # error state: φ, b, m, a, vec(δM), vec(G), pair-term biases and scales, vec(E), vec(D)
+# The error state's layout, by name (docs/estimator.md, the state table): every use of a
+# block of x, P, Φ or H goes through these
+PHI = slice(0, 3)  # attitude error φ, ENU, rad
+TILT = slice(0, 2)  # its horizontal part
+BIAS = slice(3, 6)  # random-constant gyro drift b, platform, rad/s
+GM = slice(6, 9)  # Gauss-Markov gyro drift m, rad/s
+DYNAMIC = slice(0, 9)  # the rows of Φ that differ from the identity: φ, b, m
+ACC_BIAS = slice(9, 12)  # centre accelerometer bias a, m/s²
+GYRO_SCALE = slice(12, 21)  # vec(δM), gyro scale and misalignment, row-major
+G_SENS = slice(21, 30)  # vec(G), gyro g-sensitivity, rad/s per m/s²
+PAIR_BIAS = slice(30, 33)  # bias p of each pair term, rad²/s²
+PAIR_SCALE = slice(33, 36)  # scale k of each pair term
+ACC_SCALE = slice(36, 45)  # vec(E), accelerometer scale and misalignment
+PAIR_LEAK = slice(45, 54)  # vec(D), specific-force leakage of each pair difference
+NX = 54
 _EYE3 = np.eye(3)
 _OFF_DIAGONAL_M2 = -2.0 * (np.ones((3, 3)) - np.eye(3))  # ∂s_i/∂ω_j = 2 ω_j for j ≠ i
 # the drift's states b, m and vec(G), and P's block of them
-_DRIFT_STATES = np.ix_(np.r_[3:9, 21:30], np.r_[3:9, 21:30])
+_DRIFT_INDEX = np.r_[BIAS, GM, G_SENS]
+_DRIFT_STATES = np.ix_(_DRIFT_INDEX, _DRIFT_INDEX)
 
 
 def drift_dynamics(
@@ -192,22 +207,22 @@ def drift_dynamics(
     # F is zero outside rows 0:3 (φ) and the diagonal of rows 6:9 (m), so are F Δt and its
     # square; Φ = I + F Δt + ½ (F Δt)² is filled by those blocks, in the dense sum's order
     top = np.zeros((3, NX))  # rows 0:3 of F Δt
-    top[:, 0:3] = -skew(earth_rate_ref) * dt  # eq. 6: Earth-rate coupling of the error angles
-    top[:, 3:6] = -r_plat_to_ref * dt  # eq. 6: the drifts drive the error angles
-    top[:, 6:9] = top[:, 3:6]
+    top[:, PHI] = -skew(earth_rate_ref) * dt  # eq. 6: Earth-rate coupling of the error angles
+    top[:, BIAS] = -r_plat_to_ref * dt  # eq. 6: the drifts drive the error angles
+    top[:, GM] = top[:, BIAS]
     if rate is not None:
         # δM ω = kron(I, ωᵀ) vec(δM): column block j of -R·kron is -R[:, j] ωᵀ
-        top[:, 12:21] = -_kron_rows(r_plat_to_ref, rate) * dt
+        top[:, GYRO_SCALE] = -_kron_rows(r_plat_to_ref, rate) * dt
     if specific_force is not None:
-        top[:, 21:30] = -_kron_rows(r_plat_to_ref, specific_force) * dt
+        top[:, G_SENS] = -_kron_rows(r_plat_to_ref, specific_force) * dt
     gm = (-1.0 / model.gyro_gm_tau_s) * dt  # the diagonal of rows 6:9: ṁ = −m/τ
     # rows 0:3 of (F Δt)²: the φ columns of F Δt times its rows 0:3, and the m columns times
     # the m diagonal
-    top_sq = top[:, 0:3] @ top
-    top_sq[:, 6:9] += top[:, 6:9] * gm
+    top_sq = top[:, PHI] @ top
+    top_sq[:, GM] += top[:, GM] * gm
     phi = np.eye(NX)
-    phi[0:3] += top
-    phi[0:3] += 0.5 * top_sq
+    phi[PHI] += top
+    phi[PHI] += 0.5 * top_sq
     phi[6, 6] = phi[7, 7] = phi[8, 8] = (1.0 + gm) + 0.5 * (gm * gm)
     q_b = model.gyro_bias_walk**2 * dt
     q_m = model.gyro_gm_sigma**2 * (1.0 - math.exp(-2.0 * dt / model.gyro_gm_tau_s))
@@ -227,8 +242,8 @@ def predict_covariance(p: FloatArray, phi: FloatArray, q: FloatArray) -> FloatAr
     ``(Φ P) Φᵀ`` are products, the rest are copies (the dense products' values: the terms
     left out are exact zeros)."""
     m = p.copy()
-    m[0:9] = phi[0:9] @ p
-    m[:, 0:9] = m @ phi[0:9].T
+    m[DYNAMIC] = phi[DYNAMIC] @ p
+    m[:, DYNAMIC] = m @ phi[DYNAMIC].T
     m += q
     return m
 
@@ -314,8 +329,8 @@ def gravity_jacobian(r_mid: FloatArray, f_plat: FloatArray, gravity: float) -> F
     h = np.zeros((2, NX))
     h[0, 1] = -1.0
     h[1, 0] = 1.0
-    h[:, 9:12] = r_mid[0:2, :] / gravity
-    h[:, 36:45] = _kron_rows(r_mid[0:2, :], f_plat) / gravity
+    h[:, ACC_BIAS] = r_mid[0:2, :] / gravity
+    h[:, ACC_SCALE] = _kron_rows(r_mid[0:2, :], f_plat) / gravity
     return h
 
 
@@ -688,12 +703,12 @@ class StabplatEstimator(Estimator):
         # squares), so they are always consider states; the accelerometer bias only when the
         # platform turns too slowly to separate it from tilt
         self._consider_always = np.zeros(NX, dtype=bool)
-        self._consider_always[33:36] = True
+        self._consider_always[PAIR_SCALE] = True
         if not self.g_states:
-            self._consider_always[21:30] = True
+            self._consider_always[G_SENS] = True
         self._consider_acc = self._consider_always.copy()
-        self._consider_acc[9:12] = True
-        self._consider_acc[36:45] = True
+        self._consider_acc[ACC_BIAS] = True
+        self._consider_acc[ACC_SCALE] = True
 
     def _start(self, blocks: Blocks, b: int) -> None:
         super()._start(blocks, b)
@@ -707,7 +722,7 @@ class StabplatEstimator(Estimator):
         if not self.g_states:
             self._f_ref = self._f_leak_ref.copy()
         self.kf.P[0, 0] = self.kf.P[1, 1] = tilt0**2
-        self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
+        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
         self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
 
     def _gravity_update(
@@ -788,8 +803,8 @@ class StabplatEstimator(Estimator):
         # spread: the alignment is never trusted beyond align_floor_deg
         var = max(var, math.radians(self.align_floor_deg) ** 2)
         p = self.kf.P
-        p[0:2, :] = 0.0
-        p[:, 0:2] = 0.0
+        p[TILT, :] = 0.0
+        p[:, TILT] = 0.0
         m = self.model
         p[0, 0] = p[1, 1] = (max(var, 1e-12) + (m.acc_bias_sigma / self.gravity) ** 2
                              + m.acc_misalignment_sigma**2)
@@ -799,7 +814,7 @@ class StabplatEstimator(Estimator):
             _, hz, _ = gravity_measurement(f_plat, self._q, self.gravity)
             self.kf.update(np.zeros((2, 1)), R=np.eye(2) * max(var, 1e-12), H=hz)
             self.kf.x[:] = 0.0  # the nominal is already level: keep only the covariance
-        self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
+        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
         self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
 
     def _learn_from_alignment(self, six: bool, per_block: int, q: FloatArray) -> None:
@@ -837,8 +852,8 @@ class StabplatEstimator(Estimator):
         cap = math.radians(3.0)
         for i in range(3):
             var = min(float(seen[i]), cap) ** 2
-            if var > self.kf.P[3 + i, 3 + i]:
-                self.kf.P[3 + i, 3 + i] = var
+            if var > self.kf.P[BIAS.start + i, BIAS.start + i]:
+                self.kf.P[BIAS.start + i, BIAS.start + i] = var
 
     @property
     def drift_sigma(self) -> FloatArray:
@@ -926,10 +941,10 @@ class StabplatEstimator(Estimator):
         if self.rest:
             self.rest_blocks += 1
             hz = np.zeros((3, NX))
-            hz[:, 0:3] = r_t @ skew(self.earth_rate_ref)  # gyrocompassing term
-            hz[:, 3:6] = _EYE3
-            hz[:, 6:9] = _EYE3
-            hz[:, 21:30] = kron_f
+            hz[:, PHI] = r_t @ skew(self.earth_rate_ref)  # gyrocompassing term
+            hz[:, BIAS] = _EYE3
+            hz[:, GM] = _EYE3
+            hz[:, G_SENS] = kron_f
             z_rest = blocks.gyro_mean[b] - (earth_plat + drift_now)
             z_rows.append(z_rest[axes])
             h_rows.append(hz[axes])
@@ -953,16 +968,16 @@ class StabplatEstimator(Estimator):
             pred = squares + self._pair_bias + leak  # s_i = |ω|² − ω_i² + p_i + D_i·Δf/2L_i
             jac = _OFF_DIAGONAL_M2 * w[None, :]  # ∂s_i/∂drift_j (true rate = w − δdrift)
             hz = np.zeros((3, NX))
-            hz[:, 3:6] = jac
-            hz[:, 6:9] = jac
-            hz[:, 21:30] = jac @ kron_f
+            hz[:, BIAS] = jac
+            hz[:, GM] = jac
+            hz[:, G_SENS] = jac @ kron_f
             # true rate ≈ (I − δM) w: ∂s_i/∂δM_jk = −2 w_j w_k for j ≠ i
-            hz[:, 12:21] = _kron_rows(jac, w)
-            hz[:, 30:33] = _EYE3
+            hz[:, GYRO_SCALE] = _kron_rows(jac, w)
+            hz[:, PAIR_BIAS] = _EYE3
             # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
-            hz[:, 33:36] = np.diag(squares)
+            hz[:, PAIR_SCALE] = np.diag(squares)
             for i in range(3):
-                hz[i, 45 + 3 * i : 48 + 3 * i] = f_leak[i]
+                hz[i, PAIR_LEAK.start + 3 * i : PAIR_LEAK.start + 3 * i + 3] = f_leak[i]
             # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
             # k) and turn a varying specific force into a pair difference (0.71 % of it): the
             # block mean's share is the states D above; the spread inside a block (vibration
@@ -981,7 +996,7 @@ class StabplatEstimator(Estimator):
         if not z_rows:  # between gravity windows: prediction only
             self._q = q_end
             self._drift = self._bias + self._gm + self._gsens @ f_plat
-            self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
+            self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
             self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
             return
         zz = np.concatenate(z_rows)
@@ -993,18 +1008,18 @@ class StabplatEstimator(Estimator):
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update(
             self.kf.x.reshape(-1), self.kf.P, zz, hh, np.diag(r_diag), consider)
-        self._q = quat.multiply1(quat.exp_map1(x[0:3]), q_end)
-        self._bias = self._bias + x[3:6]
-        self._gm = self._gm + x[6:9]
-        self._acc_bias = self._acc_bias + x[9:12]
-        self._acc_mat = self._acc_mat + x[36:45].reshape(3, 3)
+        self._q = quat.multiply1(quat.exp_map1(x[PHI]), q_end)
+        self._bias = self._bias + x[BIAS]
+        self._gm = self._gm + x[GM]
+        self._acc_bias = self._acc_bias + x[ACC_BIAS]
+        self._acc_mat = self._acc_mat + x[ACC_SCALE].reshape(3, 3)
         self._acc_corr = np.asarray(np.linalg.inv(_EYE3 + self._acc_mat), dtype=np.float64)
-        self._dm = self._dm + x[12:21].reshape(3, 3)
-        self._gsens = self._gsens + x[21:30].reshape(3, 3)
-        self._pair_bias = self._pair_bias + x[30:33]
-        self._pair_leak = self._pair_leak + x[45:54].reshape(3, 3)
+        self._dm = self._dm + x[GYRO_SCALE].reshape(3, 3)
+        self._gsens = self._gsens + x[G_SENS].reshape(3, 3)
+        self._pair_bias = self._pair_bias + x[PAIR_BIAS]
+        self._pair_leak = self._pair_leak + x[PAIR_LEAK].reshape(3, 3)
         self._gain = np.asarray(np.linalg.inv(_EYE3 + self._dm), dtype=np.float64)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
-        self._sigma = euler_sigma(self._q, self.kf.P[0:3, 0:3])
+        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
         self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
