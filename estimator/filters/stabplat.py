@@ -1,0 +1,465 @@
+"""The ``stabplat`` error-state Kalman filter (docs/estimator.md).
+
+Part of :mod:`estimator.filters`; see its docstring."""
+from __future__ import annotations
+
+import math
+from dataclasses import fields, replace
+from typing import Any, ClassVar
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from numpy.typing import NDArray
+
+from .. import quaternion as quat
+from ..core import Blocks, Estimator, euler_sigma
+from ..errors import InputError
+from ..tilt import levelling_rotation
+from .kalman import _kron_rows, _matrix_prior, predict_covariance, schmidt_update, skew
+from .measurements import gravity_jacobian, gravity_measurement
+from .process import _drift_jacobian, bias_excitation_rate, drift_dynamics
+from .rest import RestWindow, rest_detected
+from .sensor_model import SensorModel, sensor_leads
+from .state import (
+    _DRIFT_STATES,
+    _EYE3,
+    _OFF_DIAGONAL_M2,
+    ACC_BIAS,
+    ACC_SCALE,
+    BIAS,
+    G_SENS,
+    GM,
+    GYRO_SCALE,
+    NX,
+    PAIR_BIAS,
+    PAIR_LEAK,
+    PAIR_SCALE,
+    PHI,
+    TILT,
+)
+
+FloatArray = NDArray[np.float64]
+
+
+class StabplatEstimator(Estimator):
+    """``stabplat``: the error-state Kalman filter of docs/estimator.md (filterpy underneath).
+
+    Parameters (all optional; one set for every rate and sensor): the :class:`SensorModel`
+    fields, ``gravity_gate`` (innovation σ above which a gravity update is de-weighted),
+    ``zero_rate`` (bool, rest updates), ``squared_rate`` (bool, pair-difference updates),
+    ``initial_tilt_sigma_deg``, ``g_sensitivity_states`` (bool, G estimated instead of
+    considered), ``pair_leak_states`` (bool, the leakage states D), ``lag_compensation``
+    (bool, undo the sensors' output filters), and the tuning-free windows of
+    docs/estimator.md (``rest_window_s``, ``adapt_s``, ...).
+    """
+
+    method: ClassVar[str] = "stabplat"
+    DEFAULT_FILTER_RATE_HZ: ClassVar[float] = 20.0
+
+    def _configure(self, **params: Any) -> None:
+        names = {f.name for f in fields(SensorModel)}
+        model_kw = {k: float(params.pop(k)) for k in list(params) if k in names}
+        self.model = replace(SensorModel(), **model_kw)
+        self.gravity_gate = float(params.pop("gravity_gate", 3.0))
+        self.use_zero_rate = bool(params.pop("zero_rate", True))
+        self.use_squared_rate = bool(params.pop("squared_rate", True))
+        self.rest_window_s = float(params.pop("rest_window_s", 2.0))
+        self.rest_drift_sigma = float(params.pop("rest_drift_sigma", 2.5e-4))
+        self.adapt_s = float(params.pop("adapt_s", 5.0))
+        self.accel_corr_s = float(params.pop("accel_corr_s", 2.0))
+        self.gravity_window_s = float(params.pop("gravity_window_s", 0.0))
+        self.align_floor_deg = float(params.pop("align_floor_deg", 0.3))
+        # g-sensitivity: estimated (True) or, by default, Schmidt consider states about the
+        # specific force at the start, so σ carries the drift's change as the platform tilts
+        # (docs/estimator.md)
+        self.g_states = bool(params.pop("g_sensitivity_states", False))
+        self.initial_tilt_sigma = math.radians(float(params.pop("initial_tilt_sigma_deg", 5.0)))
+        self.leak_states = bool(params.pop("pair_leak_states", True))
+        # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
+        if bool(params.pop("lag_compensation", True)):
+            self._lead_gyro, self._lead_acc = sensor_leads(self.model, self.rate_hz)
+        if params:
+            raise InputError(f"stabplat: unknown parameter(s) {sorted(params)}")
+
+    def _reset_filter(self) -> None:
+        m = self.model
+        self.kf = KalmanFilter(dim_x=NX, dim_z=2)
+        # without g-sensitivity states its value at 1 g is one more constant bias
+        g_bias = math.sqrt(3.0) * m.gyro_g_sensitivity * self.gravity
+        bias0 = m.gyro_bias_sigma if self.g_states else math.hypot(m.gyro_bias_sigma, g_bias)
+        g_prior = m.gyro_g_sensitivity**2
+        on = 1.0 if self.leak_states else 0.0
+        self.kf.P = np.diag(
+            [self.initial_tilt_sigma**2] * 2
+            + [self.initial_azimuth_sigma**2]
+            + [bias0**2] * 3
+            + [m.gyro_gm_sigma**2] * 3
+            + [m.acc_bias_sigma**2] * 3
+            + _matrix_prior(m.gyro_scale_sigma, m.gyro_misalignment_sigma)
+            + [g_prior] * 9
+            + [m.pair_bias_sigma**2] * 3
+            + [m.pair_scale_sigma**2] * 3
+            + _matrix_prior(m.acc_scale_sigma, m.acc_misalignment_sigma)
+            + _matrix_prior(on * m.pair_mismatch_sigma, on * m.pair_cross_sigma)
+        )
+        self._pair_bias = np.zeros(3)
+        self._gsens = np.zeros((3, 3))
+        self._f_last = np.array([0.0, 0.0, self.gravity])
+        # consider mode: b is the drift at this specific force, G acts on the change from it
+        self._f_ref = np.zeros(3) if self.g_states else np.array([0.0, 0.0, self.gravity])
+        self._dm = np.zeros((3, 3))
+        self._bias = np.zeros(3)
+        self._gm = np.zeros(3)
+        self._acc_bias = np.zeros(3)
+        # (I + E)⁻¹ of the estimated accelerometer scale/misalignment E: f = C (acc − a)
+        self._acc_mat = np.zeros((3, 3))
+        self._acc_corr = np.eye(3)
+        self._pair_leak = np.zeros((3, 3))
+        self._f_leak_ref = np.array([0.0, 0.0, self.gravity])
+        self.rest = False
+        self.rest_blocks = 0
+        self._innovation_var = 0.0
+        self._g_sum = np.zeros(3)
+        self._g_n = 0
+        self._g_dt = 0.0
+        self._g_excess = 0.0
+        self._t_elapsed = 0.0
+        self._f_sum = np.zeros(3)
+        self._f_sq = 0.0
+        self._align_count = 0
+        self._align_blocks = 0
+        # what the alignment second says about this IMU (_learn_from_alignment)
+        self._al_gyro = np.zeros(3)
+        self._al_f_var = 0.0
+        self._al_f_norm = 0.0
+        self._g_ref = self.gravity
+        self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
+        self._excitation_rate = bias_excitation_rate(m, self.gravity)
+        # per-sample noise variance of each pair term s_i = Δa_i / (2 L_i) and of the gyros
+        self._two_lever = 2.0 * self.lever_arm_m
+        self._pair_term_var = (math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / self._two_lever) ** 2
+        self._gyro_var = m.gyro_sigma(self.rate_hz) ** 2
+        # the pair-term scales are never told apart from the gyro scale (both scale the same
+        # squares), so they are always consider states; the accelerometer bias only when the
+        # platform turns too slowly to separate it from tilt
+        self._consider_always = np.zeros(NX, dtype=bool)
+        self._consider_always[PAIR_SCALE] = True
+        if not self.g_states:
+            self._consider_always[G_SENS] = True
+        self._consider_acc = self._consider_always.copy()
+        self._consider_acc[ACC_BIAS] = True
+        self._consider_acc[ACC_SCALE] = True
+
+    def _start(self, blocks: Blocks, b: int) -> None:
+        super()._start(blocks, b)
+        self._reset_filter()
+        # a first block taken in vibration or acceleration is a poor level: widen the prior
+        spread = math.atan2(float(blocks.f_std[b]) + abs(
+            float(np.linalg.norm(blocks.f_mean[b])) - self.gravity), self.gravity)
+        tilt0 = min(max(self.initial_tilt_sigma, spread), math.radians(60.0))
+        f0 = blocks.f_mean[b]
+        self._f_leak_ref = self.gravity * f0 / max(float(np.linalg.norm(f0)), 1e-9)
+        if not self.g_states:
+            self._f_ref = self._f_leak_ref.copy()
+        self.kf.P[0, 0] = self.kf.P[1, 1] = tilt0**2
+        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
+        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+
+    def _gravity_update(
+        self,
+        r_mid: FloatArray,
+        f_plat: FloatArray,
+        six: bool,
+        z_rows: list[FloatArray],
+        h_rows: list[FloatArray],
+        r_diag: list[float],
+        p: FloatArray,
+    ) -> None:
+        """One gravity-direction measurement from the window's mean specific force (ENU)."""
+        m = self.model
+        window = self._g_dt
+        f_ref = self._g_sum / max(self._g_n, 1)
+        fnorm = math.sqrt(float(f_ref @ f_ref))
+        z = f_ref[:2] / fnorm
+        hz = gravity_jacobian(r_mid, f_plat, self.gravity)
+        a_sample = m.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
+        noise2 = a_sample**2 / max(self._g_n, 1)
+        # |f| above 1 g by e means a horizontal acceleration of about √(2 g e) (e beyond noise);
+        # a sustained one (a turn, braking) is not white: one window of it is as informative
+        # as a whole correlation time, so its variance is scaled up by τ / window
+        excess = max(self._g_excess / window - 3.0 * a_sample / math.sqrt(
+            max(self._g_n / max(window * self.filter_rate_hz, 1.0), 1.0)), 0.0)
+        sustained = 2.0 * self.gravity * excess * max(self.accel_corr_s / window, 1.0)
+        disturbance2 = max(m.acc_disturbance**2 + sustained, self._innovation_var * self.gravity**2)
+        sig2 = (noise2 + disturbance2) / self.gravity**2
+        hph = hz @ p @ hz.T
+        # z S⁻¹ z with S = H P Hᵀ + σ² I (2 × 2, symmetric)
+        s00, s01, s11 = hph[0, 0] + sig2, hph[0, 1], hph[1, 1] + sig2
+        z0, z1 = float(z[0]), float(z[1])
+        d2 = float((s11 * z0 * z0 - 2.0 * s01 * z0 * z1 + s00 * z1 * z1)
+                   / (s00 * s11 - s01 * s01))
+        # adaptive noise: a running mean (τ = adapt_s) of the window innovation power beyond
+        # what the filter explains, each window's share clipped so one outlier cannot rule it
+        trace = float(hph[0, 0] + hph[1, 1])
+        excess_power = 0.5 * float(z @ z) - 0.5 * trace - noise2 / self.gravity**2
+        cap = 25.0 * max(sig2, 1e-12)
+        w = min(window / self.adapt_s, 1.0)
+        self._innovation_var += w * (min(max(excess_power, 0.0), cap) - self._innovation_var)
+        if d2 > self.gravity_gate**2:  # robust: an outlier is de-weighted, never trusted
+            sig2 *= (d2 / self.gravity_gate**2) ** 2
+        z_rows.append(z)
+        h_rows.append(hz)
+        r_diag += [sig2, sig2]
+        self._g_sum = np.zeros(3)
+        self._g_n = 0
+        self._g_dt = 0.0
+        self._g_excess = 0.0
+
+    def _align(
+        self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray, six: bool
+    ) -> None:
+        """Self-alignment over the first ``align_s``: level on the mean specific force (ENU),
+        with its spread as the tilt uncertainty; at the end, one gravity update with that noise
+        gives the tilt its correlation with the accelerometer-bias states."""
+        f_plat = self._corrected(blocks.f_mean[b])
+        f_ref = quat.rotate(q_mid, f_plat)
+        n = int(blocks.count[b])
+        self._f_sum += f_ref * n
+        self._f_sq += np.sum(f_ref[:2] ** 2) * n
+        self._align_count += n
+        self._align_blocks += 1
+        self._al_gyro += blocks.gyro_mean[b] * n
+        self._al_f_var += float(blocks.f_std[b]) ** 2 / 3.0 * n
+        self._al_f_norm += float(np.linalg.norm(blocks.f_mean[b])) * n
+        corr = levelling_rotation(self._f_sum)
+        self._f_sum = quat.rotate(corr, self._f_sum)
+        self._q = quat.multiply(corr, q_end)
+        mean_h = self._f_sum[:2] / self._align_count
+        spread2 = max(self._f_sq / self._align_count - float(mean_h @ mean_h), 0.0) / 2.0
+        a_sample = self.model.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
+        # block means are correlated in vibration: count blocks, not samples, for the spread
+        var = (a_sample**2 / self._align_count + spread2 / self._align_blocks) / self.gravity**2
+        # a slow acceleration (a ship's sway) biases a one-second mean without showing in its
+        # spread: the alignment is never trusted beyond align_floor_deg
+        var = max(var, math.radians(self.align_floor_deg) ** 2)
+        p = self.kf.P
+        p[TILT, :] = 0.0
+        p[:, TILT] = 0.0
+        m = self.model
+        p[0, 0] = p[1, 1] = (max(var, 1e-12) + (m.acc_bias_sigma / self.gravity) ** 2
+                             + m.acc_misalignment_sigma**2)
+        if self._t_elapsed + float(blocks.duration[b]) > self.align_s:  # the last block
+            self._learn_from_alignment(six, int(blocks.count[b]), q_end)
+            p[0, 0] = p[1, 1] = math.radians(10.0) ** 2
+            _, hz, _ = gravity_measurement(f_plat, self._q, self.gravity)
+            self.kf.update(np.zeros((2, 1)), R=np.eye(2) * max(var, 1e-12), H=hz)
+            self.kf.x[:] = 0.0  # the nominal is already level: keep only the covariance
+        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
+        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+
+    def _learn_from_alignment(self, six: bool, per_block: int, q: FloatArray) -> None:
+        """What the alignment second says about the IMU, used from then on (docs/estimator.md,
+        "Parameters from the data"): one parameter set fits every IMU only if the sensor's own
+        facts come from its data.
+
+        - *Noise stays the model's.* The spread inside a block bounds the white noise from
+          above, and a MEMS IMU is far quieter than this board's ADC steps (0.05 m/s² and
+          0.1 °/s per sample against 0.29 m/s² and 0.3 °/s), but using it (in the gravity
+          noise, the |f| test or the gyros' process noise) made every real trial worse
+          (BROAD's undisturbed mean 1.05° → 1.46°): there the model's excess stands for what
+          is not modelled (MEMS bias instability, vertical accelerations read as horizontal
+          ones by the |f| test). So only the two facts below are learnt.
+        - *Gravity as this IMU sees it.* An accelerometer scale error of 1 % makes ``|f|``
+          read 0.1 m/s² above g at rest, which the disturbance test would take for a sustained
+          acceleration for ever: the reference for ``|f| − g`` is the aligned mean ``|f|``
+          when it is within 3 % of g and the alignment was quiet.
+        - *Gyro bias prior.* The gyro mean minus the Earth rate is the bias plus any motion;
+          where it exceeds the model's prior (a MEMS gyro's offset of 0.5 °/s against this
+          board's 0.05 °/s) the prior is widened to it per axis (capped at 3 °/s), so that
+          the rest and gravity updates can pull the bias there. A servo-held platform reads
+          the Earth rate and widens nothing.
+        """
+        n = max(self._align_count, 1)
+        k = max(per_block, 2)
+        unbias = k / (k - 1.0)  # a block's spread is about its own mean
+        f_sample = math.sqrt(self._al_f_var / n * unbias)
+        f_norm = self._al_f_norm / n
+        quiet = f_sample < 0.02 * self.gravity
+        if quiet and abs(f_norm - self.gravity) < 0.03 * self.gravity:
+            self._g_ref = f_norm
+        earth_plat = quat.to_matrix1(q).T @ self.earth_rate_ref
+        seen = np.abs(self._al_gyro / n - earth_plat)
+        cap = math.radians(3.0)
+        for i in range(3):
+            var = min(float(seen[i]), cap) ** 2
+            if var > self.kf.P[BIAS.start + i, BIAS.start + i]:
+                self.kf.P[BIAS.start + i, BIAS.start + i] = var
+
+    @property
+    def drift_sigma(self) -> FloatArray:
+        """1-σ ``(3,)`` rad/s of the drift estimate (constant, Gauss-Markov and g-sensitivity
+        at the last specific force)."""
+        j = _drift_jacobian(self._f_last - self._f_ref)
+        cov = j @ self.kf.P[_DRIFT_STATES] @ j.T
+        return np.sqrt(np.maximum(np.diag(cov), 0.0))
+
+    def _corrected(self, f_mean: FloatArray) -> FloatArray:
+        """The centre specific force ``(I + Ê)⁻¹ (f − â)`` of a block mean (platform)."""
+        return self._acc_corr @ (f_mean - self._acc_bias)
+
+    @property
+    def acc_bias(self) -> FloatArray:
+        """Estimated centre accelerometer bias ``(3,)`` m/s², platform frame."""
+        return self._acc_bias.copy()
+
+    def _drift_parts(self) -> tuple[FloatArray, FloatArray]:
+        """Constant and Gauss-Markov drift, and the g-sensitivity, removed sample by sample as
+        ``Ĝ (I + Ê)⁻¹ (f − â)``: vibration is removed where it happens, not one block late."""
+        g_acc = self._gsens @ self._acc_corr  # Ĝ acting on the corrected specific force
+        return self._bias + self._gm - g_acc @ self._acc_bias, g_acc
+
+    def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
+        m = self.model
+        dt = float(blocks.duration[b])
+        n = max(int(blocks.count[b]), 1)
+        six = bool(np.isfinite(blocks.pair_mean[b, 0]))
+        r_mid = quat.to_matrix1(q_mid)
+        f_plat = self._corrected(blocks.f_mean[b])
+        # the drift this block's integration removed (its own mean specific force)
+        removed = self._bias + self._gm + self._gsens @ f_plat
+        w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
+        f_g = f_plat - self._f_ref  # what the G states multiply
+        phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_g)
+        # filterpy's predict without its dense products; the error state is zero between steps
+        # (fed back after every update), so Φ x stays zero
+        self.kf.P = predict_covariance(self.kf.P, phi, qd)
+        self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
+        self._f_last = f_plat
+        drift_now = self._bias + self._gm + self._gsens @ f_plat
+        self._t_elapsed += dt
+        if self._t_elapsed <= self.align_s:
+            self._align(blocks, b, q_mid, q_end, six)
+            return
+        p = self.kf.P
+
+        z_rows: list[FloatArray] = []
+        h_rows: list[FloatArray] = []
+        r_diag: list[float] = []
+
+        # 1. gravity direction from the (pair-averaged) specific force, bias removed, averaged
+        # over a window of gravity_window_s: vibration averages out inside it, and the window
+        # means, not the blocks, set the adaptive noise (docs/estimator.md, "Gravity")
+        # (the block's mean in the axes of its mid sample, its own turn undone: f_mid)
+        f_grav = self._corrected(blocks.f_mid[b])
+        f_ref = r_mid @ f_grav
+        self._g_sum += f_ref * n
+        self._g_n += n
+        self._g_dt += dt
+        self._g_excess += abs(math.sqrt(float(f_grav @ f_grav)) - self._g_ref) * dt
+        if self._g_dt >= self.gravity_window_s - 1e-9:
+            self._gravity_update(r_mid, f_grav, six, z_rows, h_rows, r_diag, p)
+
+        j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
+        kron_f = j[:, 6:15]  # ∂(G f)/∂vec(G) = kron(I, f_gᵀ)
+        # 2. zero-rate update at rest: gyro = Rᵀ ω_ie + drift (eq. 6 with ω_pb = 0)
+        quiet = self.use_zero_rate and rest_detected(blocks, b, self._g_ref, m, self.rate_hz)
+        self._rest_window.push(quiet, blocks.f_mean[b], blocks.gyro_mean[b], dt)
+        r_t = r_mid.T
+        earth_plat = r_t @ self.earth_rate_ref
+        cov_d = j @ p[_DRIFT_STATES] @ j.T
+        cov_ref = r_mid @ cov_d @ r_mid.T
+        # rest is only believed once gravity has pinned the horizontal drift: a servo-held
+        # platform then shows gyro − Earth rate ≈ 0 ≠ drift and fails the window's rate test
+        horizontal_known = max(cov_ref[0, 0], cov_ref[1, 1]) < self.rest_drift_sigma**2
+        axes = np.zeros(3, dtype=bool)
+        if quiet and horizontal_known:
+            axes = self._rest_window.rest_axes(
+                earth_plat + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
+                m, self.rate_hz, self.gravity, six, servo_rate=earth_plat,
+            )
+        self.rest = bool(np.any(axes))
+        if self.rest:
+            self.rest_blocks += 1
+            hz = np.zeros((3, NX))
+            hz[:, PHI] = r_t @ skew(self.earth_rate_ref)  # gyrocompassing term
+            hz[:, BIAS] = _EYE3
+            hz[:, GM] = _EYE3
+            hz[:, G_SENS] = kron_f
+            z_rest = blocks.gyro_mean[b] - (earth_plat + drift_now)
+            z_rows.append(z_rest[axes])
+            h_rows.append(hz[axes])
+            r_diag += [m.arw(self.rate_hz) ** 2 / dt] * int(axes.sum())
+
+        # 3. squared-rate consistency of the pair differences (eq. 2, corrected eq. 3):
+        # s_i = Σ_{j≠i} ω_j² + p_i with the pair-term bias p_i calibrated whenever the rates
+        # are known to be small, so that at high rate the squares speak for the gyro scale
+        if self.use_squared_rate and six:
+            a_mat = self._gain
+            w_raw = blocks.gyro_mean[b] - drift_now
+            w = a_mat @ w_raw
+            var_raw = np.maximum(blocks.gyro_sq_mean[b] - blocks.gyro_mean[b] ** 2, 0.0)
+            g_var = self._gyro_var
+            # E[ω_j²] = (mean)² + within-block variance of the signal (noise variance removed)
+            wsq = w**2 + np.maximum((a_mat**2) @ var_raw - g_var, 0.0)
+            # leakage of the specific force's change into each pair difference
+            f_leak = (f_plat - self._f_leak_ref)[None, :] / self._two_lever[:, None]
+            leak = (self._pair_leak * f_leak).sum(axis=1)
+            squares = wsq.sum() - wsq
+            pred = squares + self._pair_bias + leak  # s_i = |ω|² − ω_i² + p_i + D_i·Δf/2L_i
+            jac = _OFF_DIAGONAL_M2 * w[None, :]  # ∂s_i/∂drift_j (true rate = w − δdrift)
+            hz = np.zeros((3, NX))
+            hz[:, BIAS] = jac
+            hz[:, GM] = jac
+            hz[:, G_SENS] = jac @ kron_f
+            # true rate ≈ (I − δM) w: ∂s_i/∂δM_jk = −2 w_j w_k for j ≠ i
+            hz[:, GYRO_SCALE] = _kron_rows(jac, w)
+            hz[:, PAIR_BIAS] = _EYE3
+            # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
+            hz[:, PAIR_SCALE] = np.diag(squares)
+            for i in range(3):
+                hz[i, PAIR_LEAK.start + 3 * i : PAIR_LEAK.start + 3 * i + 3] = f_leak[i]
+            # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
+            # k) and turn a varying specific force into a pair difference (0.71 % of it): the
+            # block mean's share is the states D above; the spread inside a block (vibration
+            # of several g swamps the squares) is noise
+            vib = math.sqrt(2.0) * 5e-3 * float(blocks.f_std[b]) / self._two_lever
+            r_s = self._pair_term_var / n + vib**2
+            innov = blocks.pair_mean[b] - pred
+            s_cov = np.diag(hz @ p @ hz.T) + r_s
+            d2 = innov**2 / s_cov
+            # robust, like the gravity update: an outlier is de-weighted, never trusted
+            r_s = np.where(d2 > 9.0, r_s * (d2 / 9.0) ** 2, r_s)
+            z_rows.append(innov)
+            h_rows.append(hz)
+            r_diag += list(r_s)
+
+        if not z_rows:  # between gravity windows: prediction only
+            self._q = q_end
+            self._drift = self._bias + self._gm + self._gsens @ f_plat
+            self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
+            self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+            return
+        zz = np.concatenate(z_rows)
+        hh = np.vstack(h_rows)
+        # the accelerometer bias is learnt only while the platform turns fast enough to tell
+        # it from a tilt error (bias_excitation_rate); otherwise it is a consider state
+        w_turn = w_mean - earth_plat
+        turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
+        consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
+        x, self.kf.P = schmidt_update(
+            self.kf.x.reshape(-1), self.kf.P, zz, hh, np.diag(r_diag), consider)
+        self._q = quat.multiply1(quat.exp_map1(x[PHI]), q_end)
+        self._bias = self._bias + x[BIAS]
+        self._gm = self._gm + x[GM]
+        self._acc_bias = self._acc_bias + x[ACC_BIAS]
+        self._acc_mat = self._acc_mat + x[ACC_SCALE].reshape(3, 3)
+        self._acc_corr = np.asarray(np.linalg.inv(_EYE3 + self._acc_mat), dtype=np.float64)
+        self._dm = self._dm + x[GYRO_SCALE].reshape(3, 3)
+        self._gsens = self._gsens + x[G_SENS].reshape(3, 3)
+        self._pair_bias = self._pair_bias + x[PAIR_BIAS]
+        self._pair_leak = self._pair_leak + x[PAIR_LEAK].reshape(3, 3)
+        self._gain = np.asarray(np.linalg.inv(_EYE3 + self._dm), dtype=np.float64)
+        self.kf.x[:] = 0.0
+        self._drift = self._bias + self._gm + self._gsens @ f_plat
+        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
+        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
