@@ -1,4 +1,4 @@
-"""Shared simulator runs for the estimator tests (each simulated once per session)."""
+"""Shared simulator runs for the estimator and evaluation tests (each simulated once)."""
 from __future__ import annotations
 
 import functools
