@@ -4,7 +4,7 @@ Part of :mod:`estimator.filters`; see its docstring."""
 from __future__ import annotations
 
 import math
-from dataclasses import fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -39,6 +39,30 @@ from .state import (
 )
 
 FloatArray = NDArray[np.float64]
+
+
+# one measurement: z (k,), H (k, NX) and the diagonal of R (k variances)
+_Measurement = tuple[FloatArray, FloatArray, list[float]]
+
+
+@dataclass(frozen=True, slots=True)
+class _Block:
+    """What the prediction of one block leaves for its measurements: ``dt`` s, ``n`` samples,
+    ``six`` accelerometers or a triad, ``r_mid`` (platform → ENU at mid-block), ``f_plat``
+    the corrected mean specific force, ``w_mean`` the corrected mean rate, ``f_g`` what the
+    G states multiply, ``drift_now`` the drift at ``f_plat``, ``j`` ∂drift/∂(b, m, vec(G)),
+    ``earth_plat`` the Earth rate in platform axes."""
+
+    dt: float
+    n: int
+    six: bool
+    r_mid: FloatArray
+    f_plat: FloatArray
+    w_mean: FloatArray
+    f_g: FloatArray
+    drift_now: FloatArray
+    j: FloatArray
+    earth_plat: FloatArray
 
 
 class StabplatEstimator(Estimator):
@@ -170,11 +194,8 @@ class StabplatEstimator(Estimator):
         r_mid: FloatArray,
         f_plat: FloatArray,
         six: bool,
-        z_rows: list[FloatArray],
-        h_rows: list[FloatArray],
-        r_diag: list[float],
         p: FloatArray,
-    ) -> None:
+    ) -> _Measurement:
         """One gravity-direction measurement from the window's mean specific force (ENU)."""
         m = self.model
         window = self._g_dt
@@ -207,13 +228,11 @@ class StabplatEstimator(Estimator):
         self._innovation_var += w * (min(max(excess_power, 0.0), cap) - self._innovation_var)
         if d2 > self.gravity_gate**2:  # robust: an outlier is de-weighted, never trusted
             sig2 *= (d2 / self.gravity_gate**2) ** 2
-        z_rows.append(z)
-        h_rows.append(hz)
-        r_diag += [sig2, sig2]
         self._g_sum = np.zeros(3)
         self._g_n = 0
         self._g_dt = 0.0
         self._g_excess = 0.0
+        return z, hz, [sig2, sig2]
 
     def _align(
         self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray, six: bool
@@ -319,6 +338,27 @@ class StabplatEstimator(Estimator):
         return self._bias + self._gm - g_acc @ self._acc_bias, g_acc
 
     def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
+        """predict → measurements → update → inject (docs/estimator.md)."""
+        blk = self._predict(blocks, b, q_mid)
+        self._t_elapsed += blk.dt
+        if self._t_elapsed <= self.align_s:
+            self._align(blocks, b, q_mid, q_end, blk.six)
+            return
+        found = (self._gravity_direction(blocks, b, blk), self._zero_rate(blocks, b, blk),
+                 self._squared_rates(blocks, b, blk))
+        measurements = [mz for mz in found if mz is not None]
+        if not measurements:  # between gravity windows: prediction only
+            self._q = q_end
+            self._drift = self._bias + self._gm + self._gsens @ blk.f_plat
+            self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
+            self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+            return
+        x = self._update(measurements, blk)
+        self._inject(x, q_end, blk.f_plat)
+
+    def _predict(self, blocks: Blocks, b: int, q_mid: FloatArray) -> _Block:
+        """``P ← Φ P Φᵀ + Q`` over block ``b`` (eq. 6) and the block's quantities that every
+        measurement uses."""
         m = self.model
         dt = float(blocks.duration[b])
         n = max(int(blocks.count[b]), 1)
@@ -336,16 +376,13 @@ class StabplatEstimator(Estimator):
         self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
         self._f_last = f_plat
         drift_now = self._bias + self._gm + self._gsens @ f_plat
-        self._t_elapsed += dt
-        if self._t_elapsed <= self.align_s:
-            self._align(blocks, b, q_mid, q_end, six)
-            return
-        p = self.kf.P
+        j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
+        earth_plat = r_mid.T @ self.earth_rate_ref
+        return _Block(dt, n, six, r_mid, f_plat, w_mean, f_g, drift_now, j, earth_plat)
 
-        z_rows: list[FloatArray] = []
-        h_rows: list[FloatArray] = []
-        r_diag: list[float] = []
-
+    def _gravity_direction(self, blocks: Blocks, b: int, blk: _Block) -> _Measurement | None:
+        """The gravity direction (eq. 1 in error form), once per gravity window."""
+        n, dt, six, r_mid = blk.n, blk.dt, blk.six, blk.r_mid
         # 1. gravity direction from the (pair-averaged) specific force, bias removed, averaged
         # over a window of gravity_window_s: vibration averages out inside it, and the window
         # means, not the blocks, set the adaptive noise (docs/estimator.md, "Gravity")
@@ -357,15 +394,18 @@ class StabplatEstimator(Estimator):
         self._g_dt += dt
         self._g_excess += abs(math.sqrt(float(f_grav @ f_grav)) - self._g_ref) * dt
         if self._g_dt >= self.gravity_window_s - 1e-9:
-            self._gravity_update(r_mid, f_grav, six, z_rows, h_rows, r_diag, p)
+            return self._gravity_update(r_mid, f_grav, six, self.kf.P)
+        return None
 
-        j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
+    def _zero_rate(self, blocks: Blocks, b: int, blk: _Block) -> _Measurement | None:
+        """Zero-rate update at rest (rest detection: :mod:`estimator.filters.rest`)."""
+        m, dt, six, r_mid, p = self.model, blk.dt, blk.six, blk.r_mid, self.kf.P
+        drift_now, earth_plat, j = blk.drift_now, blk.earth_plat, blk.j
         kron_f = j[:, 6:15]  # ∂(G f)/∂vec(G) = kron(I, f_gᵀ)
         # 2. zero-rate update at rest: gyro = Rᵀ ω_ie + drift (eq. 6 with ω_pb = 0)
         quiet = self.use_zero_rate and rest_detected(blocks, b, self._g_ref, m, self.rate_hz)
         self._rest_window.push(quiet, blocks.f_mean[b], blocks.gyro_mean[b], dt)
         r_t = r_mid.T
-        earth_plat = r_t @ self.earth_rate_ref
         cov_d = j @ p[_DRIFT_STATES] @ j.T
         cov_ref = r_mid @ cov_d @ r_mid.T
         # rest is only believed once gravity has pinned the horizontal drift: a servo-held
@@ -386,10 +426,13 @@ class StabplatEstimator(Estimator):
             hz[:, GM] = _EYE3
             hz[:, G_SENS] = kron_f
             z_rest = blocks.gyro_mean[b] - (earth_plat + drift_now)
-            z_rows.append(z_rest[axes])
-            h_rows.append(hz[axes])
-            r_diag += [m.arw(self.rate_hz) ** 2 / dt] * int(axes.sum())
+            return z_rest[axes], hz[axes], [m.arw(self.rate_hz) ** 2 / dt] * int(axes.sum())
+        return None
 
+    def _squared_rates(self, blocks: Blocks, b: int, blk: _Block) -> _Measurement | None:
+        """Squared-rate consistency of the pair differences (six accelerometers only)."""
+        n, six, f_plat, drift_now, p = blk.n, blk.six, blk.f_plat, blk.drift_now, self.kf.P
+        kron_f = blk.j[:, 6:15]  # ∂(G f)/∂vec(G) = kron(I, f_gᵀ)
         # 3. squared-rate consistency of the pair differences (eq. 2, corrected eq. 3):
         # s_i = Σ_{j≠i} ω_j² + p_i with the pair-term bias p_i calibrated whenever the rates
         # are known to be small, so that at high rate the squares speak for the gyro scale
@@ -429,25 +472,25 @@ class StabplatEstimator(Estimator):
             d2 = innov**2 / s_cov
             # robust, like the gravity update: an outlier is de-weighted, never trusted
             r_s = np.where(d2 > 9.0, r_s * (d2 / 9.0) ** 2, r_s)
-            z_rows.append(innov)
-            h_rows.append(hz)
-            r_diag += list(r_s)
+            return innov, hz, list(r_s)
+        return None
 
-        if not z_rows:  # between gravity windows: prediction only
-            self._q = q_end
-            self._drift = self._bias + self._gm + self._gsens @ f_plat
-            self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
-            self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
-            return
-        zz = np.concatenate(z_rows)
-        hh = np.vstack(h_rows)
+    def _update(self, measurements: list[_Measurement], blk: _Block) -> FloatArray:
+        """The Joseph-form update with this block's consider states; returns the error state."""
+        zz = np.concatenate([mz[0] for mz in measurements])
+        hh = np.vstack([mz[1] for mz in measurements])
+        r_diag = [r for mz in measurements for r in mz[2]]
         # the accelerometer bias is learnt only while the platform turns fast enough to tell
         # it from a tilt error (bias_excitation_rate); otherwise it is a consider state
-        w_turn = w_mean - earth_plat
+        w_turn = blk.w_mean - blk.earth_plat
         turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update(
             self.kf.x.reshape(-1), self.kf.P, zz, hh, np.diag(r_diag), consider)
+        return x
+
+    def _inject(self, x: FloatArray, q_end: FloatArray, f_plat: FloatArray) -> None:
+        """The error state into the nominal one, then reset to zero."""
         self._q = quat.multiply1(quat.exp_map1(x[PHI]), q_end)
         self._bias = self._bias + x[BIAS]
         self._gm = self._gm + x[GM]
