@@ -5,7 +5,8 @@ of docs/protocol.md §9: every host frame with a good CRC gets exactly one Ack (
 reason) before anything it causes; modes and arming follow the mode-rules table; heartbeat loss
 while armed drops the board to the safe mode NEUTRAL and latches Fault.HEARTBEAT_LOST; setpoint
 ttl, parameter table, drift correction, attitude reference (§8.7). Telemetry batches carry
-board ticks and the real 16-bit sequence counter; STATUS goes out at STATUS_RATE_HZ and after every mode change.
+board ticks and the real 16-bit sequence counter; STATUS goes out at STATUS_RATE_HZ and after
+every mode change.
 
 The board's clock is its sample count: `step(n)` advances n samples and returns the frames they
 produced. Pacing to the wall clock is the transports' job. The truth (`truth()`) never goes on
