@@ -63,10 +63,11 @@ def test_an_unwritable_output_is_refused_before_any_work(
     assert "is a directory" in capsys.readouterr().err
     assert main(["sim", "--duration", "600", "--out", str(blocker / "run"), "--quiet"]) == 2
     assert "a_file" in capsys.readouterr().err
+    (tmp_path / "s.toml").write_text("")  # an explicit --config must exist
     assert main(["run", "--record", str(blocker / "r.stabrec"),
                  "--config", str(tmp_path / "s.toml")]) == 2
-    assert "cannot record to" in capsys.readouterr().out
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "s.csv"]
+    assert "cannot record to" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "s.csv", "s.toml"]
 
 
 def _estimate_with_stderr_on(tmp_path: Path, stream: Any) -> None:

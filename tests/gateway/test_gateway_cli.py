@@ -43,6 +43,12 @@ def _answers(http: int) -> httpx.Response | None:
         return None
 
 
+def _running(http: int) -> bool:
+    """REST answers and the gateway behind it runs (REST answers while it is built)."""
+    h = _answers(http)
+    return h is not None and not any(r.startswith("starting") for r in h.json().get("reasons", []))
+
+
 @contextmanager
 def _gateway(args: list[str], env: dict[str, str], http: int) -> Iterator[subprocess.Popen[str]]:
     proc = subprocess.Popen(
@@ -161,7 +167,7 @@ def test_make_run_stops_without_a_make_error(tmp_path: Path) -> None:
         start_new_session=True,
     )  # fmt: skip
     try:
-        wait_for(lambda: _answers(http) or proc.poll() is not None, timeout=90, interval=0.2)
+        wait_for(lambda: _running(http) or proc.poll() is not None, timeout=90, interval=0.2)
         assert proc.poll() is None, proc.communicate()[0]
         os.killpg(proc.pid, signal.SIGTERM)
         out, _ = proc.communicate(timeout=30)

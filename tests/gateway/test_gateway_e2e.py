@@ -266,5 +266,8 @@ def test_drift_estimate_goes_back_to_the_board_when_enabled(tmp_path: Path) -> N
         sent = np.array(board.engine.drift_correction)
         estimate = np.array(gw.drift().drift_dps) if gw.drift() else None
         assert estimate is not None
-        assert np.allclose(np.degrees(sent), estimate, atol=0.05)  # the same estimate, rad/s
+        # Each axis goes once its own σ is trusted (docs/gateway.md, "Pointing feedback"); an
+        # axis not yet trusted is still 0 on the board. What was sent is the estimate, rad/s.
+        axes = sent != 0.0
+        assert np.allclose(np.degrees(sent[axes]), estimate[axes], atol=0.05)
         assert gw.stats().publishers["drift-correction"]["errors"] == 0

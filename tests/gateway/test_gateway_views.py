@@ -35,6 +35,7 @@ def _batch(gimbal_rad: tuple[float, float, float], euler_deg: tuple[float, float
         sigma_deg=np.full((n, 3), 0.1),
         rate=np.zeros((n, 3)),
         drift=np.full((n, 3), math.radians(1.0 / 3600.0)),
+        tilt_sigma_deg=np.full(n, 0.1),
     )
     return Batch(
         t_board_s=t,

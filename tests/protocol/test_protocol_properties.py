@@ -16,7 +16,7 @@ import dataclasses
 import random
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from protocol_helpers import (
     any_message,
@@ -176,13 +176,16 @@ def test_only_touched_frames_are_lost(
         for i, (frame, changed) in enumerate(zip(frames, stream, strict=False))
     ]
     kept = [m for m, w, r in zip(expected, whole, rescued, strict=False) if w or r]
+    data = b"".join(stream)
+    # Damages that cancel out (a frame cut to its first byte, the next one missing its first
+    # byte) rebuild a frame whole: the decoder rightly delivers it; this model cannot say so.
+    assume(all(w or r or frame not in data for frame, w, r in zip(frames, whole, rescued, strict=False)))
     good_bytes = 0  # bytes of frames with a good CRC, a shared 0xA5 counted once
     for i, frame in enumerate(frames[: len(stream)]):
         if whole[i]:
             good_bytes += len(frame)
         elif rescued[i]:
             good_bytes += len(frame) - (i + 1 < len(stream) and (whole[i + 1] or rescued[i + 1]))
-    data = b"".join(stream)
     decoder = Decoder()
     got = feed_all(decoder, chunked(data, cuts))
     assert got == kept
