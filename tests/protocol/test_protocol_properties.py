@@ -179,7 +179,8 @@ def test_only_touched_frames_are_lost(
     data = b"".join(stream)
     # Damages that cancel out (a frame cut to its first byte, the next one missing its first
     # byte) rebuild a frame whole: the decoder rightly delivers it; this model cannot say so.
-    assume(all(w or r or frame not in data for frame, w, r in zip(frames, whole, rescued, strict=False)))
+    touched = zip(frames, whole, rescued, strict=False)
+    assume(all(w or r or frame not in data for frame, w, r in touched))
     good_bytes = 0  # bytes of frames with a good CRC, a shared 0xA5 counted once
     for i, frame in enumerate(frames[: len(stream)]):
         if whole[i]:
