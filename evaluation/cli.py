@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -48,7 +49,27 @@ def _warn_missing_peers(spec: str | None) -> None:
               f"compared; install them with: {INSTALL_PEERS}", file=sys.stderr)
 
 
+def _output_problem(args: argparse.Namespace) -> str | None:
+    """Why an output of ``eval`` could not be written, checked before any run (a table of
+    runs takes minutes); ``--plot DIR`` must be a directory or one that can be made."""
+    from estimator.offline_io import output_problem
+
+    for path in (args.output, args.results):
+        if path and (problem := output_problem(path)):
+            return problem
+    if args.plot:
+        plot = Path(args.plot)
+        parent = next((p for p in (plot, *plot.parents) if p.exists()), Path("."))
+        if not parent.is_dir() or not os.access(parent, os.W_OK):
+            return f"cannot write plots to {plot}: {parent} is not a writable directory"
+    return None
+
+
 def _eval(args: argparse.Namespace) -> int:
+    problem = _output_problem(args)
+    if problem is not None:
+        print(f"stabplat eval: error: {problem}", file=sys.stderr)
+        return 2
     if args.recordings:
         return _eval_recordings(args)
     from .simulated import (

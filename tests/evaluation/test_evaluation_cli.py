@@ -109,3 +109,18 @@ def test_eval_without_the_compare_extra_names_the_missing_peers(
     # asked for by name, a missing peer is an error with the same remedy
     assert main(["eval", "--scenario", "static", "--duration", "1", "--methods", "vqf"]) == 2
     assert INSTALL_PEERS in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--output", "--results", "--plot"])
+def test_an_unwritable_output_is_refused_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], flag: str
+) -> None:
+    """A 15-minute scenario would take minutes: an output that cannot be written is said first."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    argv = ["eval", "--scenario", "static", "--duration", "900", "--methods", "gyro",
+            flag, str(blocker / "out")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "a_file" in err and "stabplat eval: error:" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
