@@ -147,6 +147,7 @@ def main(argv: list[str]) -> int:
         cwd=ROOT,
     )  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "bench.toml").touch()  # an explicit --config must exist
         cmd = [
             sys.executable, "-m", "gateway.cli", "run", "--port", pty_path,
             "--device", "bench", "--http", f"127.0.0.1:{http_port}",

@@ -107,6 +107,7 @@ def main(argv: list[str]) -> int:
     assert sim.stdout is not None
     pty_path = sim.stdout.readline().strip()
     with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "bench.toml").touch()  # an explicit --config must exist
         gateway = subprocess.Popen(
             [sys.executable, "-m", "gateway.cli", "run", "--port", pty_path,
              "--device", "bench", "--http", f"127.0.0.1:{http_port}",

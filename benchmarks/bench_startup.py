@@ -54,6 +54,7 @@ def launch_once(cache_dir: Path, timeout_s: float) -> tuple[float, float]:
     http_port, zenoh_port = _free_port(), _free_port()
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir)}
     with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "startup.toml").touch()  # an explicit --config must exist
         cmd = [
             sys.executable, "-m", "gateway.cli", "run", "--device", "startup",
             "--http", f"127.0.0.1:{http_port}", "--zenoh-listen", f"tcp/127.0.0.1:{zenoh_port}",

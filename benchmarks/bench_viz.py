@@ -137,6 +137,7 @@ def _run(args: argparse.Namespace, viz: bool) -> dict[str, Any]:
     pty_path = sim.stdout.readline().strip()
     out: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "bench.toml").touch()  # an explicit --config must exist
         mcap = Path(tmp) / "bench.mcap"
         cmd = [
             sys.executable, "-m", "gateway.cli", "run", "--port", pty_path,
