@@ -322,8 +322,8 @@ def _server_class() -> type[Any]:
 
         uvicorn re-raises a caught signal once it has shut down (so the process ends "killed
         by SIGTERM", and a second Ctrl-C ends in a KeyboardInterrupt traceback). A requested
-        stop is a success here: the signal is not re-raised, later signals only hurry the
-        shutdown along, and a watchdog ends the process if the shutdown still hangs.
+        stop is a success here: the signal is not re-raised, later signals are ignored (the
+        shutdown must still close the port), and a watchdog ends the process if it hangs.
         """
 
         stop_within_s = STOP_WITHIN_S
@@ -344,7 +344,9 @@ def _server_class() -> type[Any]:
         def handle_exit(self, sig: int, frame: FrameType | None) -> None:
             self.stop_signals += 1
             if self.stop_signals > 1:
-                self.force_exit = True  # stop waiting for open connections
+                # Already stopping, within the watchdog's bound. uvicorn's force_exit would skip
+                # the lifespan's shutdown, leaving the port and the Zenoh session unclosed, and
+                # a second signal is common: make forwards its SIGTERM to the child it runs.
                 return
             self.should_exit = True
             logging.getLogger("gateway").info(
