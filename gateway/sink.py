@@ -16,6 +16,7 @@ import logging
 import queue
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -43,7 +44,7 @@ class Item:
     raw: bytes | None = None
 
 
-class ThreadedSink:
+class ThreadedSink(ABC):
     """Queue on the reader thread, ``handle(item)`` on the sink's own thread."""
 
     name = "sink"
@@ -98,8 +99,9 @@ class ThreadedSink:
 
     # --- the sink's thread --------------------------------------------------------------------
 
+    @abstractmethod
     def handle(self, item: Item) -> None:
-        raise NotImplementedError
+        """Write one item (on the sink's own thread); each sink says what writing is."""
 
     def log_time(self, t_ns: int) -> int:
         """``t_ns``, never before the last one handed out (messages stay in time order)."""
