@@ -2,9 +2,13 @@
 
 Three processes, as in `stabplat bench gateway`: the simulated board on a real pty (``stabplat
 sim --pty``), the gateway reading it (``stabplat run --port <pty>``, estimator on), and this
-one, which runs ``--clients`` asyncio clients (httpx, one connection each, each sending its
-next request as soon as the last one answered) and a client-mode Zenoh session counting
-``stabplat/bench/attitude`` messages. Printed, over the measured ``--duration`` (default 30 s):
+one, which runs ``--clients`` asyncio clients (one HTTP/1.1 keep-alive connection each, each
+sending its next request as soon as the last one answered: status 200 and the whole JSON body
+read) and a client-mode Zenoh session counting ``stabplat/bench/attitude`` messages. The
+clients speak HTTP over asyncio streams rather than through httpx: on a 2-core machine the
+load generator shares the cores with the gateway, and httpx spends several times the CPU of
+the gateway's answer per request, so it measured mostly itself (``--httpx`` runs it that way
+still, for comparison). Printed, over the measured ``--duration`` (default 30 s):
 
     rest.state req_per_s=N p50_ms=N p99_ms=N errors=N attitude_hz=N attitude_min_hz=N
 
@@ -38,7 +42,9 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-async def _load(base: str, clients: int, duration: float) -> tuple[list[float], int]:
+async def _load_httpx(base: str, clients: int, duration: float) -> tuple[list[float], int]:
+    """The same load through httpx (``--httpx``): several times the client CPU per request,
+    so on a small machine it measures the client as much as the gateway."""
     import httpx
 
     latencies: list[float] = []
@@ -64,6 +70,58 @@ async def _load(base: str, clients: int, duration: float) -> tuple[list[float], 
     return latencies, errors
 
 
+_REQUEST = (
+    b"GET /state HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept: */*\r\n"
+    b"User-Agent: stabplat-bench\r\n\r\n"
+)
+
+
+async def _load(host: str, port: int, clients: int, duration: float) -> tuple[list[float], int]:
+    """``clients`` HTTP/1.1 keep-alive connections, each sending its next ``GET /state`` as
+    soon as the last answer is read whole. An answer counts when its status is 200 and its
+    body, read to its Content-Length, is a JSON object; anything else (another status, a
+    closed or stalled connection: 10 s) is an error, and the connection is made anew."""
+    latencies: list[float] = []
+    errors = 0
+    stop_at = time.monotonic() + duration
+
+    async def get(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> bool:
+        writer.write(_REQUEST)
+        head = await reader.readuntil(b"\r\n\r\n")
+        status_line, *lines = head.decode("latin-1").split("\r\n")
+        length = 0
+        for line in lines:
+            name, _, value = line.partition(":")
+            if name.lower() == "content-length":
+                length = int(value)
+        body = await reader.readexactly(length)
+        return status_line.split(" ", 2)[1] == "200" and body[:1] == b"{" and body[-1:] == b"}"
+
+    async def one() -> None:
+        nonlocal errors
+        connection: tuple[asyncio.StreamReader, asyncio.StreamWriter] | None = None
+        while time.monotonic() < stop_at:
+            started = time.perf_counter()
+            try:
+                if connection is None:
+                    connection = await asyncio.open_connection(host, port)
+                ok = await asyncio.wait_for(get(*connection), 10.0)
+            except (TimeoutError, OSError, asyncio.IncompleteReadError, ValueError):
+                ok = False
+                if connection is not None:
+                    connection[1].close()
+                connection = None
+            if ok:
+                latencies.append(time.perf_counter() - started)
+            else:
+                errors += 1
+        if connection is not None:
+            connection[1].close()
+
+    await asyncio.gather(*(one() for _ in range(clients)))
+    return latencies, errors
+
+
 def _wait_ready(base: str, timeout: float) -> bool:
     import httpx
 
@@ -83,6 +141,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--duration", type=float, default=30.0, help="measured seconds")
     parser.add_argument("--clients", type=int, default=20, help="concurrent REST clients")
     parser.add_argument("--warmup", type=float, default=3.0, help="seconds before measuring")
+    parser.add_argument(
+        "--httpx", action="store_true", help="load through httpx clients (the old, heavier client)"
+    )
     args = parser.parse_args(argv)
 
     import zenoh
@@ -131,7 +192,12 @@ def main(argv: list[str]) -> int:
                 time.sleep(args.warmup)
                 recording.set()
                 started = time.monotonic()
-                latencies, errors = asyncio.run(_load(base, args.clients, args.duration))
+                load = (
+                    _load_httpx(base, args.clients, args.duration)
+                    if args.httpx
+                    else _load("127.0.0.1", http_port, args.clients, args.duration)
+                )
+                latencies, errors = asyncio.run(load)
                 span = time.monotonic() - started
                 recording.clear()
         finally:

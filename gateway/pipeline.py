@@ -17,7 +17,6 @@ This module holds no decoding logic (the protocol decoder does that) and does no
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import queue
 import threading
@@ -82,10 +81,14 @@ class EstimateLike(Protocol):
 
 class EstimatorLike(Protocol):
     """The streaming estimator contract (docs/architecture.md): ``update`` on each block,
-    ``state`` a word for /health (``running``, ``aligning``, ``diverged``, ...)."""
+    ``state`` a word for /health (``running``, ``aligning``, ``diverged``, ...),
+    ``drift_sigma`` the 1-σ (3,) rad/s of its drift estimate (NaN where the method does not
+    estimate it: the feedback then sends no drift)."""
 
     @property
     def state(self) -> str: ...
+    @property
+    def drift_sigma(self) -> NDArray[np.float64]: ...
 
     def update(
         self, t: NDArray[np.float64], gyro: NDArray[np.float64], acc: NDArray[np.float64]
@@ -171,25 +174,34 @@ class QueuedListener(Generic[_Item]):
         self.name = name
         self._handle = handle
         self._accept = accept
-        self._queue: queue.Queue[_Item | None] = queue.Queue(maxsize=maxsize)
+        self.maxsize = maxsize
+        # SimpleQueue (C) rather than Queue: a hand-off costs the submitting thread about a
+        # fifth as much, which counts at hundreds a second on the reader thread. The bound
+        # is kept here: the submitter drops the oldest item before adding past it.
+        self._queue: queue.SimpleQueue[_Item | None] = queue.SimpleQueue()
         self.submitted = 0
         self.handled = 0
         self.dropped = 0
         self.errors = 0
+        self._handling = False
         self._thread: threading.Thread | None = None
+
+    @property
+    def busy(self) -> bool:
+        """Whether an item is being handled or waits to be."""
+        return self._handling or self._queue.qsize() > 0
 
     def submit(self, item: _Item) -> None:
         if self._accept is not None and not self._accept(item):
             return
         self.submitted += 1
-        while True:
+        while self._queue.qsize() >= self.maxsize:
             try:
-                self._queue.put_nowait(item)
-                return
-            except queue.Full:
-                with contextlib.suppress(queue.Empty):
-                    self._queue.get_nowait()
-                    self.dropped += 1
+                self._queue.get_nowait()
+            except queue.Empty:  # the consumer took it meanwhile
+                break
+            self.dropped += 1
+        self._queue.put(item)
 
     def counters(self) -> dict[str, int]:
         return {
@@ -207,14 +219,7 @@ class QueuedListener(Generic[_Item]):
     def stop(self) -> None:
         if self._thread is None:
             return
-        while True:  # make room for the stop marker without blocking
-            try:
-                self._queue.put_nowait(None)
-                break
-            except queue.Full:
-                with contextlib.suppress(queue.Empty):
-                    self._queue.get_nowait()
-                    self.dropped += 1
+        self._queue.put(None)  # after what is queued (never blocks: the bound is submit's)
         self._thread.join(timeout=2.0)
         self._thread = None
 
@@ -223,6 +228,7 @@ class QueuedListener(Generic[_Item]):
             item = self._queue.get()
             if item is None:
                 return
+            self._handling = True
             try:
                 self._handle(item)
                 self.handled += 1
@@ -230,6 +236,8 @@ class QueuedListener(Generic[_Item]):
                 self.errors += 1
                 if self.errors <= 5:
                     log.exception("listener %s failed on an item", self.name)
+            finally:
+                self._handling = False
 
     def __repr__(self) -> str:
         return f"QueuedListener(name={self.name!r}, **{self.counters()})"
@@ -333,11 +341,28 @@ class Pipeline:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.started_mono = time.monotonic()
+        # True while the reader handles a read: other threads that can wait (REST) yield then.
+        self.busy = False
 
     # --- wiring -----------------------------------------------------------------------------
 
     def add_listener(self, listener: Listener) -> None:
         self.listeners.append(listener)
+
+    def set_handlers(
+        self,
+        *,
+        on_ack: Callable[[Ack], None] | None = None,
+        on_param: Callable[[ParamReport], None] | None = None,
+        on_connect: Callable[[], None] | None = None,
+        on_status: Callable[[Status], None] | None = None,
+    ) -> None:
+        """Set the handlers given (others stay): how the composition root wires a consumer
+        built after the pipeline (the gateway's own connect and status hooks)."""
+        self._on_ack = on_ack or self._on_ack
+        self._on_param = on_param or self._on_param
+        self._on_connect = on_connect or self._on_connect
+        self._on_status = on_status or self._on_status
 
     def add_raw_listener(self, listener: RawListener) -> None:
         """``listener.submit_raw(data, arrival)`` gets every read, before it is decoded."""
@@ -389,6 +414,7 @@ class Pipeline:
                 self._generation = self.link.generation
                 self._on_reconnect()
             if data:
+                self.busy = True
                 self.counters.reads += 1
                 for raw_listener in self.raw_listeners:
                     raw_listener.submit_raw(data, now)
@@ -401,6 +427,8 @@ class Pipeline:
                     self.counters.estimator_errors += 1
                     if _worth_logging(self.counters.estimator_errors):
                         log.exception("processing a block failed")
+                finally:
+                    self.busy = False
             if now >= self._next_rate_sample:
                 self._next_rate_sample = now + 0.25
                 self.rates.add(now, self.rate_counters())

@@ -6,6 +6,9 @@ starter thread while the REST server is already up; until the gateway is running
 ``phase`` says what it waits for (``/health`` answers 503 with it) and the log says the same.
 Entered by FastAPI's lifespan (or a test); leaving it stops the gateway, or, while it is still
 being built, abandons the build and stops it as soon as it is done.
+
+It is also the composition root (:func:`build_gateway`): the one module that knows every part
+of the gateway, builds them and wires them together; the parts know only what they are given.
 """
 
 from __future__ import annotations
@@ -14,11 +17,29 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from gateway.settings import GatewaySettings
 
-__all__ = ["Startup", "STARTING_KERNELS"]
+if TYPE_CHECKING:
+    from gateway.commands import CommandSender
+    from gateway.events import BoardEvents
+    from gateway.pipeline import Pipeline
+    from gateway.recording import Recorder
+    from gateway.service import Gateway
+    from gateway.transports import Link, Transport
+    from protocol.calibration import Calibration
+
+__all__ = [
+    "GatewayParts",
+    "STARTING_KERNELS",
+    "Startup",
+    "build_gateway",
+    "build_parts",
+    "make_source",
+    "wire",
+]
 
 log = logging.getLogger(__name__)
 
@@ -140,3 +161,178 @@ class _FirstAttitude:
         if not self.seen and batch.estimate is not None:
             self.seen = True
             log.info("first attitude %.1f s after launch", time.monotonic() - self._launched)
+
+
+# --- the composition root -------------------------------------------------------------------
+# The only place that knows every part: it builds them, hands them to the Gateway (the domain
+# object: commands, configuration, views) and wires the consumers to the pipeline, as
+# python-can's Notifier is wired outside its listeners. Imports are local: REST imports this
+# module at once, and the parts (numpy, numba kernels, zenoh) load on the starter thread.
+
+
+@dataclass(frozen=True, slots=True)
+class GatewayParts:
+    """What the Gateway is given: the link to the board, the command sender writing on it, the
+    pipeline reading it, the board's event log, the recorder (or None), and what the source
+    is (its name, the simulated board or None, whether it is a replayed recording)."""
+
+    source_name: str
+    sim_board: Any
+    replay: bool
+    link: Link
+    sender: CommandSender
+    calibration: Calibration
+    events: BoardEvents
+    pipeline: Pipeline
+    recorder: Recorder | None
+
+
+def make_source(settings: GatewaySettings) -> tuple[Callable[[], Transport], str, Any]:
+    """The transport factory for the configured source, its name, and the simulated board.
+
+    With no serial port the in-process simulator is the source; the board object is returned
+    so tests and ``/state`` can compare with its truth (``None`` for a real port).
+    ``replay:FILE[?speed=X]`` plays a recording (``gateway.recording``).
+    """
+    from gateway.errors import LinkOpenError
+    from gateway.recording import is_replay_port, open_replay
+    from gateway.transports import SimulatorTransport, open_serial
+
+    port = settings.serial.port
+    if is_replay_port(port):
+        assert port is not None
+        return open_replay(port), port, None
+    if port is not None:
+        s = settings.serial
+        return open_serial(port, s.baud, s.exclusive), port, None
+    from simulator import Board, InProcessLink
+
+    sim = settings.simulator
+    board = Board(scenario=sim.scenario, seed=sim.seed, rate_hz=sim.rate_hz, batch=sim.batch)
+    opened: list[Transport] = []
+
+    def factory() -> Transport:
+        # One board for the gateway's life; its link is made once and never fails by itself.
+        if opened:
+            raise LinkOpenError("the in-process simulator link was closed")
+        opened.append(SimulatorTransport(InProcessLink(board, realtime=True), "simulator"))
+        return opened[0]
+
+    return factory, f"simulator:{sim.scenario}", board
+
+
+def build_parts(
+    settings: GatewaySettings, source: tuple[Callable[[], Transport], str, Any] | None = None
+) -> GatewayParts:
+    """The gateway's parts for ``settings``; ``source`` (factory, name, board) overrides the
+    configured one (tests give a fake board)."""
+    from gateway.commands import CommandSender
+    from gateway.events import BoardEvents
+    from gateway.pipeline import Pipeline
+    from gateway.recording import Recorder, is_replay_port
+    from gateway.service import make_calibration, make_estimator_factory
+    from gateway.transports import Link
+    from protocol import raw
+
+    factory, source_name, sim_board = source or make_source(settings)
+    s, c, r = settings.serial, settings.commands, settings.record
+    link = Link(
+        factory, source_name, min_backoff_s=s.reconnect_min_s, max_backoff_s=s.reconnect_max_s
+    )
+    replay = is_replay_port(s.port)
+    sender = CommandSender(
+        link.write,
+        ack_timeout_s=c.ack_timeout_s,
+        retries=c.retries,
+        heartbeat_hz=c.heartbeat_hz,
+        link_up=lambda: link.up,
+        refuse_reason=(
+            "the source is a recording (replay): commands are not sent to any board"
+            if replay
+            else None
+        ),
+    )
+    calibration = make_calibration(settings)
+    pipeline = Pipeline(
+        link,
+        calibration=calibration,
+        estimator_factory=make_estimator_factory(settings, calibration),
+        update_samples=settings.estimator.update_samples,
+        sample_rate_hz=float(
+            settings.simulator.rate_hz if s.port is None else raw.DEFAULT_SAMPLE_RATE_HZ
+        ),
+        on_ack=sender.on_ack,
+    )
+    recorder = None
+    if r.file is not None:
+        recorder = Recorder(
+            r.file,
+            metadata={
+                "source": source_name,
+                "device": settings.device_name,
+                "baud": s.baud,
+                "recorder": "stabplat gateway",
+            },
+            max_bytes=r.max_bytes,
+            keep=r.keep,
+            queue_reads=r.queue_reads,
+        )
+        pipeline.add_raw_listener(recorder)
+    return GatewayParts(
+        source_name=source_name,
+        sim_board=sim_board,
+        replay=replay,
+        link=link,
+        sender=sender,
+        calibration=calibration,
+        events=BoardEvents(settings.device_name),
+        pipeline=pipeline,
+        recorder=recorder,
+    )
+
+
+def wire(gateway: Gateway, *, zenoh: bool = True) -> None:
+    """Connect the gateway's hooks and consumers to its pipeline; with ``zenoh``, build the
+    Zenoh bridge and attach it (a pipeline listener and an event sink, given the gateway's
+    views and an adapter over its command port)."""
+    pipeline = gateway.pipeline
+    pipeline.set_handlers(on_connect=gateway.on_connect, on_status=gateway.on_status)
+    pipeline.add_listener(gateway.feedback_listener)
+    if not zenoh:
+        return
+    from gateway import security
+    from gateway.zenoh_bridge import ZenohBridge
+
+    settings = gateway.settings  # read through the gateway: PATCH /config replaces it
+    mode = settings.security.mode
+    bridge = ZenohBridge(
+        device=gateway.device,
+        settings=settings.zenoh,
+        publish=lambda: gateway.settings.publish,
+        views=gateway,
+        commands=gateway,
+        session_config=lambda: security.session_config(gateway.settings),
+        secured=mode != "open",
+        watch=(
+            (lambda z: security.watch_subjects(z, gateway.settings, gateway.refusals))
+            if mode == "tls"
+            else None
+        ),
+    )
+    pipeline.add_listener(bridge)  # a listener, like the others
+    gateway.events.add_sink(bridge.on_event)
+    gateway.attach_zenoh(bridge)
+
+
+def build_gateway(
+    settings: GatewaySettings,
+    *,
+    source: tuple[Callable[[], Transport], str, Any] | None = None,
+    zenoh: bool = True,
+) -> Gateway:
+    """The gateway for ``settings``, built and wired (not entered: it is a context manager)."""
+    from gateway.service import Gateway
+
+    gateway = Gateway(settings, parts=build_parts(settings, source))
+    wire(gateway, zenoh=zenoh)
+    return gateway

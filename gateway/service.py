@@ -17,23 +17,22 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from contextlib import AbstractContextManager, ExitStack
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import ValidationError
 
-from gateway import audit, security, views
+from gateway import audit, views
 from gateway import models as m
-from gateway.commands import CommandOutcome, CommandSender
-from gateway.errors import ConfigError, LinkOpenError, NotReadyError, SetpointLimitError
-from gateway.events import BoardEvents, board_mode_of
+from gateway.commands import CommandOutcome
+from gateway.errors import ConfigError, NotReadyError, SetpointLimitError
+from gateway.events import board_mode_of
 from gateway.feedback import FeedbackGate, attitude_reference, drift_correction
-from gateway.pipeline import Batch, EstimatorLike, Pipeline, QueuedListener
-from gateway.recording import Recorder, is_replay_port, open_replay
+from gateway.pipeline import Batch, EstimatorLike, QueuedListener
 from gateway.security import Refusals
 from gateway.settings import RUNTIME_SECTIONS, GatewaySettings, persist_sections
-from gateway.transports import Link, SimulatorTransport, Transport, open_serial
-from protocol import raw
+from gateway.transports import Transport
 from protocol.calibration import Calibration
 from protocol.errors import CalibrationError
 from protocol.messages import (
@@ -47,9 +46,12 @@ from protocol.messages import (
 )
 from protocol.messages import ModeAction as WireModeAction
 from protocol.messages import SetpointMode as WireSetpointMode
-from protocol.params import Param, axis_param
+from protocol.params import Param
 
-__all__ = ["Gateway", "make_source", "make_calibration", "wall_offset"]
+if TYPE_CHECKING:
+    from gateway.runtime import GatewayParts
+
+__all__ = ["Gateway", "Publisher", "make_calibration", "make_estimator_factory", "wall_offset"]
 
 log = logging.getLogger(__name__)
 
@@ -77,36 +79,6 @@ def wall_offset() -> float:
     return time.time() - time.monotonic()
 
 
-def make_source(settings: GatewaySettings) -> tuple[Callable[[], Transport], str, Any]:
-    """The transport factory for the configured source, its name, and the simulated board.
-
-    With no serial port the in-process simulator is the source; the board object is returned
-    so tests and ``/state`` can compare with its truth (``None`` for a real port).
-    ``replay:FILE[?speed=X]`` plays a recording (``gateway.recording``).
-    """
-    port = settings.serial.port
-    if is_replay_port(port):
-        assert port is not None
-        return open_replay(port), port, None
-    if port is not None:
-        s = settings.serial
-        return open_serial(port, s.baud, s.exclusive), port, None
-    from simulator import Board, InProcessLink
-
-    sim = settings.simulator
-    board = Board(scenario=sim.scenario, seed=sim.seed, rate_hz=sim.rate_hz, batch=sim.batch)
-    opened: list[Transport] = []
-
-    def factory() -> Transport:
-        # One board for the gateway's life; its link is made once and never fails by itself.
-        if opened:
-            raise LinkOpenError("the in-process simulator link was closed")
-        opened.append(SimulatorTransport(InProcessLink(board, realtime=True), "simulator"))
-        return opened[0]
-
-    return factory, f"simulator:{sim.scenario}", board
-
-
 def _make_calibration(settings: GatewaySettings) -> Calibration:
     try:
         cal = Calibration.from_dict(settings.calibration) if settings.calibration else Calibration()
@@ -122,9 +94,10 @@ def _make_calibration(settings: GatewaySettings) -> Calibration:
 make_calibration = _make_calibration  # public: the start-up reads the lever arm from it
 
 
-def _estimator_factory(
+def make_estimator_factory(
     settings: GatewaySettings, cal: Calibration
 ) -> Callable[[float], EstimatorLike]:
+    """``factory(rate_hz)``: a fresh estimator of the configured method and geometry."""
     from estimator import make_estimator
 
     method = settings.estimator.method
@@ -140,16 +113,7 @@ def _estimator_factory(
     return factory
 
 
-def _f32_deg(rad: float) -> float:
-    """A board parameter (f32 radians) in degrees, with the fewest decimals that are the
-    same f32: 45.0 rather than 45.00000125223908."""
-    target = np.float32(rad)
-    deg = math.degrees(float(target))
-    for decimals in range(10):
-        candidate = round(deg, decimals)
-        if np.float32(math.radians(candidate)) == target:
-            return candidate
-    return deg
+_f32_deg = views.f32_deg  # the name its tests use
 
 
 def _vec(a: Any) -> tuple[float, float, float]:
@@ -157,8 +121,29 @@ def _vec(a: Any) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
+class Publisher(Protocol):
+    """What the gateway knows of a publisher the composition root attached (the Zenoh
+    bridge): a context manager, entered after the parts it reads and left before them."""
+
+    waiting_for: str | None  # why it cannot publish yet (health says it), or None
+
+    @property
+    def busy(self) -> bool: ...  # work in hand or queued (REST yields to it)
+
+    def __enter__(self) -> Any: ...
+    def __exit__(self, *exc: object) -> Any: ...
+    def counters(self) -> dict[str, dict[str, int]]: ...
+    def apply_rates(self) -> None: ...
+
+
 class Gateway:
-    """Everything ``stabplat run`` runs, as one context manager."""
+    """Everything ``stabplat run`` runs, as one context manager.
+
+    The parts (link, command sender, pipeline, board events, recorder) are built and wired by
+    the composition root, :func:`gateway.runtime.build_gateway`, and given here as
+    ``parts``; ``Gateway(settings, source=..., zenoh=...)`` is its shorthand (the root builds
+    the parts, and attaches the Zenoh bridge when ``zenoh``).
+    """
 
     def __init__(
         self,
@@ -166,73 +151,31 @@ class Gateway:
         *,
         source: tuple[Callable[[], Transport], str, Any] | None = None,
         zenoh: bool = True,
+        parts: GatewayParts | None = None,
     ) -> None:
+        shorthand = parts is None
+        if parts is None:
+            from gateway.runtime import build_parts
+
+            parts = build_parts(settings, source)
         self.settings = settings
         self.device = settings.device_name
-        factory, self.source_name, self.sim_board = source or make_source(settings)
-        s = settings.serial
-        self.link = Link(
-            factory,
-            self.source_name,
-            min_backoff_s=s.reconnect_min_s,
-            max_backoff_s=s.reconnect_max_s,
-        )
-        c = settings.commands
-        self.replay = is_replay_port(s.port)
-        self.sender = CommandSender(
-            self.link.write,
-            ack_timeout_s=c.ack_timeout_s,
-            retries=c.retries,
-            heartbeat_hz=c.heartbeat_hz,
-            link_up=lambda: self.link.up,
-            refuse_reason=(
-                "the source is a recording (replay): commands are not sent to any board"
-                if self.replay
-                else None
-            ),
-        )
-        self.calibration = _make_calibration(settings)
-        self.events = BoardEvents(self.device)
-        self.pipeline = Pipeline(
-            self.link,
-            calibration=self.calibration,
-            estimator_factory=_estimator_factory(settings, self.calibration),
-            update_samples=settings.estimator.update_samples,
-            sample_rate_hz=float(
-                settings.simulator.rate_hz if s.port is None else raw.DEFAULT_SAMPLE_RATE_HZ
-            ),
-            on_ack=self.sender.on_ack,
-            on_connect=self._on_connect,
-            on_status=self._on_status,
-        )
-        self._use_zenoh = zenoh
-        self.zenoh: Any = None
-        # Feedback to the board (drift, attitude reference) is a listener of its own. It takes
-        # only estimated blocks and only while enabled, so it costs nothing when off and
-        # PATCH /config switches it live.
-        self._drift_listener = QueuedListener(
+        self.source_name, self.sim_board = parts.source_name, parts.sim_board
+        self.link, self.sender, self.pipeline = parts.link, parts.sender, parts.pipeline
+        self.calibration, self.events = parts.calibration, parts.events
+        self.recorder = parts.recorder
+        self.replay = parts.replay
+        self.zenoh: Any = None  # the Zenoh bridge, once attached (attach_zenoh)
+        self._publishers: list[Publisher] = []
+        # Feedback to the board (drift, attitude reference) is a listener of its own (the root
+        # adds it to the pipeline). It takes an estimated block only when something is due, so
+        # it costs nothing when off and PATCH /config switches it live.
+        self.feedback_listener: QueuedListener[Batch] = QueuedListener(
             "drift-correction",
             self._track,
             maxsize=64,
-            accept=lambda b: b.estimate is not None and self._feedback_enabled(),
+            accept=self._feedback_due,
         )
-        self.pipeline.add_listener(self._drift_listener)
-        self.recorder: Recorder | None = None
-        r = settings.record
-        if r.file is not None:
-            self.recorder = Recorder(
-                r.file,
-                metadata={
-                    "source": self.source_name,
-                    "device": self.device,
-                    "baud": s.baud,
-                    "recorder": "stabplat gateway",
-                },
-                max_bytes=r.max_bytes,
-                keep=r.keep,
-                queue_reads=r.queue_reads,
-            )
-            self.pipeline.add_raw_listener(self.recorder)
         self._lock = threading.Lock()
         self.commanded: m.Commanded | None = None
         self._in_flight: list[m.Commanded] = []  # sent, not yet acked or refused
@@ -248,6 +191,15 @@ class Gateway:
         self._config_lock = threading.Lock()
         self._snapshots: dict[str, tuple[Any, ...]] = {}
         self.refusals = Refusals()  # commands refused for want of authority (gateway.security)
+        if shorthand:
+            from gateway.runtime import wire
+
+            wire(self, zenoh=zenoh)
+
+    def attach_zenoh(self, bridge: Publisher) -> None:
+        """Take the Zenoh bridge as a publisher (the root wired it to the pipeline already)."""
+        self.zenoh = bridge
+        self._publishers.append(bridge)
 
     # --- lifecycle --------------------------------------------------------------------------
 
@@ -255,30 +207,12 @@ class Gateway:
         with ExitStack() as stack:
             stack.enter_context(self.link)
             stack.enter_context(self.sender)
-            self._drift_listener.start()
-            stack.callback(self._drift_listener.stop)
+            self.feedback_listener.start()
+            stack.callback(self.feedback_listener.stop)
             if self.recorder is not None:  # stops after the pipeline: every read is written
                 stack.enter_context(self.recorder)
-            if self._use_zenoh:
-                from gateway.zenoh_bridge import ZenohBridge
-
-                bridge = ZenohBridge(
-                    device=self.device,
-                    settings=self.settings.zenoh,
-                    publish=lambda: self.settings.publish,
-                    views=self,
-                    commands=self,
-                    session_config=lambda: security.session_config(self.settings),
-                    secured=self.settings.security.mode != "open",
-                    watch=(
-                        (lambda z: security.watch_subjects(z, self.settings, self.refusals))
-                        if self.settings.security.mode == "tls"
-                        else None
-                    ),
-                )
-                self.zenoh = stack.enter_context(bridge)
-                self.pipeline.add_listener(bridge)  # a listener, like the others
-                self.events.add_sink(bridge.on_event)
+            for publisher in self._publishers:
+                stack.enter_context(publisher)
             # Every command's audit record (gateway.audit) goes out on the events key too.
             audit.add_sink(self._publish_audit)
             stack.callback(audit.remove_sink, self._publish_audit)
@@ -303,10 +237,20 @@ class Gateway:
         c = self.settings.commands
         return c.send_drift_correction or c.send_attitude_reference
 
-    def _estimator_view(self) -> tuple[str, Any]:
-        """(state, drift σ (3,) rad/s or None) of the estimator in use now."""
+    def _feedback_due(self, batch: Batch) -> bool:
+        """On the reader thread: whether ``_track`` would send anything for this block (so the
+        other blocks, nearly all of them, cost no thread hand-off)."""
+        if batch.estimate is None:
+            return False
+        c, now = self.settings.commands, time.monotonic()
+        return (c.send_drift_correction and now >= self._drift_next) or (
+            c.send_attitude_reference and now >= self._reference_next
+        )
+
+    def _estimator_view(self) -> tuple[str, NDArray[np.float64]]:
+        """(state, drift σ (3,) rad/s) of the estimator in use now."""
         estimator = self.pipeline.estimator
-        return str(getattr(estimator, "state", "running")), getattr(estimator, "drift_sigma", None)
+        return str(estimator.state), estimator.drift_sigma
 
     def _track(self, batch: Batch) -> None:
         """One estimated block: the trusted drift at drift_hz, the attitude of its last sample
@@ -315,9 +259,9 @@ class Gateway:
         if batch.estimate is None or not self.link.up:
             return
         c = self.settings.commands
-        state, drift_sigma = self._estimator_view()
         now = time.monotonic()
         if c.send_drift_correction and now >= self._drift_next:
+            state, drift_sigma = self._estimator_view()
             with self._drift_lock:  # never after the zero that switching off sends
                 command = drift_correction(
                     batch.estimate, state, drift_sigma, self.feedback_gate, self._drift_sent
@@ -330,6 +274,7 @@ class Gateway:
                     self.sender.submit(command, retries=0)
                     self.feedback_counters["drift_sent"] += 1
         if c.send_attitude_reference and now >= self._reference_next:
+            state = str(self.pipeline.estimator.state)
             reference = attitude_reference(
                 batch.estimate, state, self.feedback_gate, tilt_only=not c.reference_azimuth
             )
@@ -360,13 +305,14 @@ class Gateway:
             )
         return self.sender.submit(reference)
 
-    def _on_connect(self) -> None:
+    def on_connect(self) -> None:
+        """The link (re)connected (on the reader thread)."""
         if self.replay:  # the recording holds the live board's answers already
             return
         # Ask the board for its parameter table: its angle and rate limits tighten ours.
         self.sender.submit(GetParam(param=Param.ALL))
 
-    def _on_status(self, status: Status) -> None:
+    def on_status(self, status: Status) -> None:
         """On the reader thread: say what changed, and drop a setpoint no longer in force."""
         events = self.events.observe(status)
         if not events:
@@ -395,27 +341,7 @@ class Gateway:
 
     def effective_limits(self) -> dict[str, m.AxisCapability]:
         """Per axis, the configured limits narrowed by the board's own (when it reported them)."""
-        params = self.pipeline.board.params
-        res = 360.0 / raw.ENCODER_COUNTS_PER_REV
-        out: dict[str, m.AxisCapability] = {}
-        for i, name in enumerate(m.AXES):
-            lim = getattr(self.settings.limits, name)
-            lo, hi, rate = lim.min_deg, lim.max_deg, lim.max_rate_dps
-            angle = params.get(int(axis_param("ANGLE_LIMIT", i)))
-            if angle:  # 0 means the axis turns freely
-                lo, hi = max(lo, -_f32_deg(angle)), min(hi, _f32_deg(angle))
-            board_rate = params.get(int(axis_param("RATE_LIMIT", i)))
-            if board_rate:
-                rate = min(rate, _f32_deg(board_rate))
-            out[name] = m.AxisCapability(
-                name=name,
-                min_deg=lo,
-                max_deg=hi,
-                max_rate_dps=rate,
-                encoder_counts_per_rev=raw.ENCODER_COUNTS_PER_REV,
-                encoder_resolution_deg=res,
-            )
-        return out
+        return views.axis_limits(self.settings.limits, self.pipeline.board.params)
 
     # --- commands ------------------------------------------------------------------------------
 
@@ -537,7 +463,7 @@ class Gateway:
             except ValidationError as exc:
                 raise ConfigError(_validation_text(exc)) from exc
             cal = _make_calibration(new)
-            factory = _estimator_factory(new, cal)
+            factory = make_estimator_factory(new, cal)
             try:
                 factory(self.pipeline.sample_rate_hz)  # fail here, not in the reader
             except Exception as exc:
@@ -561,12 +487,22 @@ class Gateway:
             if {"estimator", "geometry", "calibration"} & set(patch):
                 self.pipeline.reconfigure(cal, factory)
                 self.pipeline.update_samples = new.estimator.update_samples
-            if "publish" in patch and self.zenoh is not None:
-                self.zenoh.apply_rates()
+            if "publish" in patch:
+                for publisher in self._publishers:
+                    publisher.apply_rates()
             c = new.commands
             self.sender.ack_timeout_s, self.sender.retries = c.ack_timeout_s, c.retries
             self.sender.heartbeat_hz = c.heartbeat_hz
         return self.config_view()
+
+    def data_path_busy(self) -> bool:
+        """Whether the reader, the feedback or a publisher is working or has work queued: REST
+        yields to them (``gateway.api.state.YieldToDataPath``), which share this interpreter."""
+        return (
+            self.pipeline.busy
+            or self.feedback_listener.busy
+            or any(p.busy for p in self._publishers)
+        )
 
     # --- views (gateway.views builds them; these gather the inputs and keep snapshots) ------
 
@@ -589,22 +525,28 @@ class Gateway:
 
     def attitude(self, batch: Batch | None = None) -> m.Attitude | None:
         batch = batch or self.pipeline.latest_estimated
-        if batch is None or batch.estimate is None or not _finite_estimate(batch.estimate):
-            return None  # a failing estimator (health says so) is no attitude, never a 500
+        if batch is None or batch.estimate is None:
+            return None
         return self._snapshot(  # type: ignore[no-any-return]
             "attitude",
             batch,
             lambda: views.attitude(
                 self.device, batch, self.clock_info(batch), self.estimator_state()
-            ),
+            )
+            if _finite_estimate(batch.estimate)
+            else None,  # a failing estimator (health says so) is no attitude, never a 500
         )
 
     def drift(self, batch: Batch | None = None) -> m.Drift | None:
         batch = batch or self.pipeline.latest_estimated
-        if batch is None or batch.estimate is None or not _finite_estimate(batch.estimate):
+        if batch is None or batch.estimate is None:
             return None
         return self._snapshot(  # type: ignore[no-any-return]
-            "drift", batch, lambda: views.drift(self.device, batch, self.clock_info(batch))
+            "drift",
+            batch,
+            lambda: views.drift(self.device, batch, self.clock_info(batch))
+            if _finite_estimate(batch.estimate)
+            else None,
         )
 
     def board_mode(self, batch: Batch | None = None) -> BoardMode | None:
@@ -663,8 +605,7 @@ class Gateway:
         p = self.pipeline
         mode = self.board_mode()
         extra = [r for r in (self._estimator_problem(),) if r]
-        if self.zenoh is not None and getattr(self.zenoh, "waiting_for", None):
-            extra.append(self.zenoh.waiting_for)
+        extra.extend(p.waiting_for for p in self._publishers if p.waiting_for)
         return views.health(
             self.device,
             extra_reasons=extra,
@@ -703,12 +644,12 @@ class Gateway:
         link = views.counters_dict(self.link.status())
         link.pop("down_since", None)
         publishers = {
-            "drift-correction": {**self._drift_listener.counters(), **self.feedback_counters}
+            "drift-correction": {**self.feedback_listener.counters(), **self.feedback_counters}
         }
         if self.recorder is not None:
             publishers["recorder"] = self.recorder.counters()
-        if self.zenoh is not None:
-            publishers.update(self.zenoh.counters())
+        for publisher in self._publishers:
+            publishers.update(publisher.counters())
         publishers["security"] = self.refusals.counters()
         return views.stats(
             self.device,
@@ -722,13 +663,8 @@ class Gateway:
         )
 
     def capabilities(self) -> m.Capabilities:
-        return m.Capabilities(
-            device=self.device,
-            axes=list(self.effective_limits().values()),
-            modes=list(m.SetpointMode),
-            frames=list(m.AxisFrame),
-            actions=list(m.ModeAction),
-            sample_rate_hz=self.pipeline.sample_rate_hz,
+        return views.capabilities(
+            self.device, self.effective_limits(), self.pipeline.sample_rate_hz
         )
 
     def __repr__(self) -> str:

@@ -9,6 +9,7 @@ Angles leave here in degrees, wrapped to ±180° (azimuth too).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -18,12 +19,17 @@ import numpy as np
 from gateway import models as m
 from gateway.pipeline import Batch
 from gateway.timesync import ClockEstimate
+from protocol import raw
+from protocol.params import axis_param
 
 __all__ = [
     "attitude",
+    "axis_limits",
+    "capabilities",
     "clock_info",
     "counters_dict",
     "drift",
+    "f32_deg",
     "health",
     "servo",
     "stats",
@@ -49,6 +55,57 @@ def _vec(a: Any) -> tuple[float, float, float]:
 def _wrapped(a: Any) -> tuple[float, float, float]:
     v = _vec(a)
     return (wrap_deg(v[0]), wrap_deg(v[1]), wrap_deg(v[2]))
+
+
+def f32_deg(rad: float) -> float:
+    """A board parameter (f32 radians) in degrees, with the fewest decimals that are the
+    same f32: 45.0 rather than 45.00000125223908."""
+    target = np.float32(rad)
+    deg = math.degrees(float(target))
+    for decimals in range(10):
+        candidate = round(deg, decimals)
+        if np.float32(math.radians(candidate)) == target:
+            return candidate
+    return deg
+
+
+def axis_limits(limits: Any, params: Mapping[int, float]) -> dict[str, m.AxisCapability]:
+    """Per axis, the configured ``limits`` (settings.limits: roll, pitch, azimuth) narrowed by
+    the board's own ANGLE_LIMIT and RATE_LIMIT parameters, where it reported them (0: none)."""
+    res = 360.0 / raw.ENCODER_COUNTS_PER_REV
+    out: dict[str, m.AxisCapability] = {}
+    for i, name in enumerate(m.AXES):
+        lim = getattr(limits, name)
+        lo, hi, rate = lim.min_deg, lim.max_deg, lim.max_rate_dps
+        angle = params.get(int(axis_param("ANGLE_LIMIT", i)))
+        if angle:  # 0 means the axis turns freely
+            lo, hi = max(lo, -f32_deg(angle)), min(hi, f32_deg(angle))
+        board_rate = params.get(int(axis_param("RATE_LIMIT", i)))
+        if board_rate:
+            rate = min(rate, f32_deg(board_rate))
+        out[name] = m.AxisCapability(
+            name=name,
+            min_deg=lo,
+            max_deg=hi,
+            max_rate_dps=rate,
+            encoder_counts_per_rev=raw.ENCODER_COUNTS_PER_REV,
+            encoder_resolution_deg=res,
+        )
+    return out
+
+
+def capabilities(
+    device: str, axes: Mapping[str, m.AxisCapability], sample_rate_hz: float
+) -> m.Capabilities:
+    """``GET /capabilities``: the axes' effective limits and what the API accepts."""
+    return m.Capabilities(
+        device=device,
+        axes=list(axes.values()),
+        modes=list(m.SetpointMode),
+        frames=list(m.AxisFrame),
+        actions=list(m.ModeAction),
+        sample_rate_hz=sample_rate_hz,
+    )
 
 
 def counters_dict(counters: Any) -> dict[str, Any]:

@@ -15,17 +15,20 @@ waiting, and so do board events (rare, and each one matters). Remote publishers 
 Threads: ``imu`` is put on the pipeline's reader thread as each read is decoded (vectorised
 encoding, DROP congestion control: a put never waits for a subscriber), so a sample reaches
 the network without a thread hand-off. Everything that builds a JSON model (attitude, drift,
-servo) is only *decided* there (rate limits) and queued as ``(key, batch)`` to the bridge's
-publishing thread, which wakes only for what is due (about 150 times a second by default, not
-for every 2 ms frame). Health and stats have a timer thread of their own.
+servo) is put there too, right after the estimate, when due (paced on board time: attitude_hz
+per second of data): building a model costs less than waking another thread for it, and on a
+loaded machine the woken thread can preempt the reader while it holds the interpreter lock.
+The publishing thread puts only board events; health and stats have a timer thread.
 
 The bridge knows no service: it is given what it needs (docs/architecture.md). It is a pipeline
 listener (``submit(batch)``) and an event sink (``on_event``), wired by whoever builds it; what
 it publishes comes from a :class:`TelemetryViews` (the models of gateway.views, built once per
-batch), and what arrives on ``cmd/setpoint`` goes to a :class:`CommandPort` (validate, send,
-a future for the board's ack). Zenoh callbacks run on Zenoh's threads; they call those
-thread-safe methods and never touch asyncio. The session is a context manager and is always
-closed (an open session with a Python callback hangs the interpreter at exit).
+batch), and what arrives on ``cmd/setpoint`` and ``cmd/mode`` goes through a
+:class:`CommandAdapter` (no Zenoh in it: payload bytes in, results out) to a
+:class:`CommandPort` (validate, send, a future for the board's ack). Zenoh callbacks run on
+Zenoh's threads; they call those thread-safe methods and never touch asyncio. The session is
+a context manager and is always closed (an open session with a Python callback hangs the
+interpreter at exit). The composition root (``gateway.runtime``) builds and wires it.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from gateway.pipeline import Batch, QueuedListener
 from gateway.settings import PublishSettings, ZenohSettings
 
 __all__ = [
+    "CommandAdapter",
     "CommandPort",
     "JSON_ENCODING",
     "KEYS",
@@ -104,7 +108,8 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
 
 
 class _Every:
-    """True at most ``hz`` times a second (host monotonic time)."""
+    """True at most ``hz`` times a second of the clock it is given (board time: the rate is
+    of the data, so a read that brings several blocks at once publishes each block's turn)."""
 
     def __init__(self, hz: float) -> None:
         self.hz = hz
@@ -112,12 +117,18 @@ class _Every:
 
     def due(self, now: float) -> bool:
         period = 1.0 / self.hz
+        if now < self._next - 2.0 * period:  # the clock went back (the board rebooted)
+            self._next = now
         if now < self._next - 0.2 * period:  # slack: blocks arrive with jitter
             return False
         self._next += period
-        if self._next <= now:  # first call, or fell behind: no burst to catch up
+        if self._next <= now:  # first call, or a gap in the data: no burst to catch up
             self._next = now + period
         return True
+
+
+# Servo follows the estimated blocks; this long without one, fresh samples carry it instead.
+ESTIMATES_STALE_S = 0.1
 
 
 class TelemetryViews(Protocol):
@@ -141,6 +152,52 @@ class CommandPort(Protocol):
     ) -> tuple[Future[CommandOutcome], m.Commanded]: ...
 
     def submit_mode(self, request: m.ModeRequest) -> Future[CommandOutcome]: ...
+
+
+class CommandAdapter:
+    """Inbound commands onto a :class:`CommandPort`: the JSON bodies of ``PUT /setpoint`` and
+    ``POST /mode`` in, each outcome (invalid, refused, the board's ack or its failure) out
+    through ``answer`` as a :class:`CommandResult`. It knows no Zenoh (the bridge feeds it
+    payload bytes from its subscribers) and never raises into its caller."""
+
+    def __init__(self, port: CommandPort, answer: Callable[[m.CommandResult], None]) -> None:
+        self.port = port
+        self.answer = answer
+        self.received = 0
+        self.invalid = 0
+
+    def setpoint(self, payload: bytes) -> None:
+        self.received += 1
+        try:
+            request = m.SetpointRequest.model_validate_json(payload)
+            future, _ = self.port.submit_setpoint(request)
+        except (ValidationError, GatewayError, ValueError) as exc:
+            self._refused("setpoint", exc)
+            return
+        future.add_done_callback(lambda f: self._answered("setpoint", f))
+
+    def mode(self, payload: bytes) -> None:
+        self.received += 1
+        try:
+            request = m.ModeRequest.model_validate_json(payload)
+            future = self.port.submit_mode(request)
+        except (ValidationError, GatewayError, ValueError) as exc:
+            self._refused("mode", exc)
+            return
+        action = request.action.value
+        future.add_done_callback(lambda f: self._answered(action, f))
+
+    def _refused(self, command: str, exc: Exception) -> None:
+        self.invalid += 1
+        self.answer(m.CommandResult(ok=False, command=command, attempts=0, detail=str(exc)))
+
+    def _answered(self, command: str, future: Future[CommandOutcome]) -> None:
+        exc = future.exception()
+        if exc is None:
+            result = m.CommandResult(ok=True, command=command, attempts=future.result().attempts)
+        else:
+            result = m.CommandResult(ok=False, command=command, attempts=0, detail=str(exc))
+        self.answer(result)
 
 
 class ZenohBridge:
@@ -167,7 +224,7 @@ class ZenohBridge:
         self._watch = watch
         self._publish = publish  # read on each use: PATCH /config changes it live
         self.views = views
-        self.commands = commands
+        self.inbound = CommandAdapter(commands, self._publish_result)
         self.prefix = f"stabplat/{self.device}"
         self._session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -178,13 +235,13 @@ class ZenohBridge:
         )
         self.published: dict[str, int] = dict.fromkeys(KEYS, 0)
         self.put_errors: dict[str, int] = dict.fromkeys(KEYS, 0)
-        self.commands_received = 0
-        self.commands_invalid = 0
         self.queries = 0
         pub = publish()
         self._attitude_every = _Every(pub.attitude_hz)
         self._servo_every = _Every(pub.servo_hz)
         self._drift_every = _Every(pub.drift_hz)
+        self._estimated_mono = -1e9  # when the newest estimated block came (reader thread)
+        self.view_errors = 0
         self._stop = threading.Event()
         self._periodic: threading.Thread | None = None
         # Client mode opens the session on this thread; until then, what health reports.
@@ -300,10 +357,11 @@ class ZenohBridge:
             )
             self._publishers[key] = publisher
             self._declared.append(publisher)
-        self._declared.append(
-            session.declare_subscriber(f"{self.prefix}/cmd/setpoint", self._on_setpoint)
-        )
-        self._declared.append(session.declare_subscriber(f"{self.prefix}/cmd/mode", self._on_mode))
+        inbound = self.inbound
+        for key, handle in (("cmd/setpoint", inbound.setpoint), ("cmd/mode", inbound.mode)):
+            self._declared.append(
+                session.declare_subscriber(f"{self.prefix}/{key}", _payload_to(handle))
+            )
         self._declared.append(session.declare_queryable(f"{self.prefix}/config", self._on_config))
         self._declared.append(session.declare_queryable(f"{self.prefix}/state", self._on_state))
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
@@ -324,13 +382,23 @@ class ZenohBridge:
             self._put(key, model.model_dump_json())
 
     def submit(self, batch: Batch) -> None:
-        """The pipeline's listener hook, on the reader thread: never blocks."""
-        now = time.monotonic()
+        """The pipeline's listener hook, on the reader thread: never blocks.
+
+        A batch of fresh samples goes out on ``imu`` at once. An estimated block puts what is
+        due of attitude, drift and servo (its last samples are the newest raw ones too), paced
+        on board time, here on the reader thread: a model and its JSON cost less than waking
+        another thread, which on a loaded machine can preempt the reader while it holds the
+        interpreter lock. Servo is paced on fresh samples only while no estimate comes
+        (estimator starting or failing)."""
+        t_board = float(batch.t_board_s[-1]) if len(batch.t_board_s) else 0.0
         if batch.estimate is not None:  # an estimated block: its samples went out already
-            if self._attitude_every.due(now):
-                self.listener.submit(("attitude", batch))
-            if self._drift_every.due(now):
-                self.listener.submit(("drift", batch))
+            self._estimated_mono = batch.arrival_mono
+            self._put_views(
+                batch,
+                attitude=self._attitude_every.due(t_board),
+                drift=self._drift_every.due(t_board),
+                servo=self._servo_every.due(t_board),
+            )
             return
         if self._publish().imu:
             try:
@@ -339,8 +407,23 @@ class ZenohBridge:
                 self.put_errors["imu"] += 1
                 if self.put_errors["imu"] <= 3:
                     log.exception("encoding an imu message failed")
-        if self._servo_every.due(now):
-            self.listener.submit(("servo", batch))
+        stale = batch.arrival_mono - self._estimated_mono > ESTIMATES_STALE_S
+        if stale and self._servo_every.due(t_board):
+            self._put_views(batch, attitude=False, drift=False, servo=True)
+
+    def _put_views(self, batch: Batch, *, attitude: bool, drift: bool, servo: bool) -> None:
+        views = self.views
+        try:
+            if attitude:
+                self._put_model("attitude", views.attitude(batch))
+            if servo:
+                self._put_model("servo", views.servo(batch))
+            if drift:
+                self._put_model("drift", views.drift(batch))
+        except Exception:  # a view's bug must not cost the pipeline its batch
+            self.view_errors += 1
+            if self.view_errors <= 3:
+                log.exception("building a published view failed")
 
     def _put_imu(self, batch: Batch) -> None:
         clock = batch.clock
@@ -364,16 +447,8 @@ class ZenohBridge:
         self.listener.submit(("events", event))
 
     def _publish_job(self, job: tuple[str, Any]) -> None:
-        key, batch = job
-        gw = self.views
-        if key == "events":
-            self._put_model("events", batch)
-        elif key == "attitude":
-            self._put_model("attitude", gw.attitude(batch))
-        elif key == "drift":
-            self._put_model("drift", gw.drift(batch))
-        else:
-            self._put_model("servo", gw.servo(batch))
+        key, item = job  # ("events", BoardEvent): the only job queued
+        self._put_model(key, item)
 
     def _run_periodic(self) -> None:
         # Health and stats go out even when no telemetry arrives (that is when they matter).
@@ -384,6 +459,11 @@ class ZenohBridge:
             except Exception:
                 log.exception("publishing health failed")
 
+    @property
+    def busy(self) -> bool:
+        """Whether the publishing thread has work in hand or queued."""
+        return self.listener.busy
+
     def apply_rates(self) -> None:
         pub = self._publish()
         self._attitude_every.hz = pub.attitude_hz
@@ -391,56 +471,6 @@ class ZenohBridge:
         self._drift_every.hz = pub.drift_hz
 
     # --- inbound --------------------------------------------------------------------------------
-
-    def _on_setpoint(self, sample: zenoh.Sample) -> None:
-        self.commands_received += 1
-        try:
-            request = m.SetpointRequest.model_validate_json(sample.payload.to_bytes())
-            future, _ = self.commands.submit_setpoint(request)
-        except (ValidationError, GatewayError, ValueError) as exc:
-            self.commands_invalid += 1
-            self._publish_result(
-                m.CommandResult(ok=False, command="setpoint", attempts=0, detail=str(exc))
-            )
-            return
-
-        def done(f: Any) -> None:
-            exc = f.exception()
-            if exc is None:
-                outcome = f.result()
-                self._publish_result(
-                    m.CommandResult(ok=True, command="setpoint", attempts=outcome.attempts)
-                )
-            else:
-                self._publish_result(
-                    m.CommandResult(ok=False, command="setpoint", attempts=0, detail=str(exc))
-                )
-
-        future.add_done_callback(done)
-
-    def _on_mode(self, sample: zenoh.Sample) -> None:
-        """``cmd/mode``: the body of ``POST /mode``, answered on ``cmd/result`` likewise."""
-        self.commands_received += 1
-        try:
-            request = m.ModeRequest.model_validate_json(sample.payload.to_bytes())
-            future = self.commands.submit_mode(request)
-        except (ValidationError, GatewayError, ValueError) as exc:
-            self.commands_invalid += 1
-            self._publish_result(
-                m.CommandResult(ok=False, command="mode", attempts=0, detail=str(exc))
-            )
-            return
-        action = request.action.value
-
-        def done(f: Future[CommandOutcome]) -> None:
-            exc = f.exception()
-            if exc is None:
-                result = m.CommandResult(ok=True, command=action, attempts=f.result().attempts)
-            else:
-                result = m.CommandResult(ok=False, command=action, attempts=0, detail=str(exc))
-            self._publish_result(result)
-
-        future.add_done_callback(done)
 
     def _publish_result(self, result: m.CommandResult) -> None:
         # Zenoh's access control let only an operator's command through (docs/security.md).
@@ -474,14 +504,23 @@ class ZenohBridge:
         }
         out["zenoh/queue"] = self.listener.counters()
         out["zenoh/inbound"] = {
-            "commands": self.commands_received,
-            "invalid": self.commands_invalid,
+            "commands": self.inbound.received,
+            "invalid": self.inbound.invalid,
             "queries": self.queries,
         }
         return out
 
     def __repr__(self) -> str:
         return f"ZenohBridge(prefix={self.prefix!r}, dropped={self.listener.dropped})"
+
+
+def _payload_to(handle: Callable[[bytes], None]) -> Callable[[zenoh.Sample], None]:
+    """A subscriber callback handing ``handle`` each sample's payload bytes."""
+
+    def callback(sample: zenoh.Sample) -> None:
+        handle(sample.payload.to_bytes())
+
+    return callback
 
 
 def _first_line(exc: BaseException) -> str:

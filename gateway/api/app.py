@@ -16,9 +16,11 @@ from fastapi.middleware.cors import CORSMiddleware
 from gateway import metrics
 from gateway.api import capabilities, config, health, live, mode, setpoint, state, stats
 from gateway.api.errors import install_error_handlers
+from gateway.api.fairness import YieldToDataPath
 from gateway.api.guard import Guard
+from gateway.api.state import StateFastPath
 from gateway.api.web import install_web
-from gateway.runtime import Startup
+from gateway.runtime import Startup, build_gateway
 from gateway.security import Refusals, rest_credentials
 from gateway.service import Gateway
 from gateway.settings import GatewaySettings
@@ -39,7 +41,7 @@ streams over Zenoh under `stabplat/<device>/`.
 
 def create_app(
     settings: GatewaySettings,
-    gateway_factory: Callable[[GatewaySettings], Gateway] = Gateway,
+    gateway_factory: Callable[[GatewaySettings], Gateway] = build_gateway,
     on_start_failed: Callable[[BaseException], None] | None = None,
     sinks: Sequence[Callable[[Gateway], AbstractContextManager[Any]]] = (),
 ) -> FastAPI:
@@ -78,6 +80,11 @@ def create_app(
         gateway = getattr(app.state, "gateway", None)
         return getattr(gateway, "refusals", fallback)
 
+    # Inside the Guard (added first, so it wraps these): authority and body caps come first;
+    # then REST waits while the data path works, then GET /state is sent from the snapshot.
+    running = lambda: getattr(app.state, "gateway", None)  # noqa: E731
+    app.add_middleware(StateFastPath, gateway=running)
+    app.add_middleware(YieldToDataPath, gateway=running)
     app.add_middleware(
         Guard,
         credentials=rest_credentials(settings),

@@ -137,6 +137,7 @@ class _NaNEstimator:
     """Whatever a broken calibration makes of the estimator's arithmetic: NaN everywhere."""
 
     state = "running"
+    drift_sigma = np.full(3, np.nan)
 
     def update(self, t: Any, gyro: Any, acc: Any) -> Any:
         n = len(t)
@@ -148,6 +149,7 @@ class _NaNEstimator:
 
 class _RaisingEstimator:
     state = "running"
+    drift_sigma = np.full(3, np.nan)
 
     def update(self, t: Any, gyro: Any, acc: Any) -> Any:
         raise np.linalg.LinAlgError("SVD did not converge")
