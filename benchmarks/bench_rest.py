@@ -8,12 +8,17 @@ read) and a client-mode Zenoh session counting ``stabplat/bench/attitude`` messa
 clients speak HTTP over asyncio streams rather than through httpx: on a 2-core machine the
 load generator shares the cores with the gateway, and httpx spends several times the CPU of
 the gateway's answer per request, so it measured mostly itself (``--httpx`` runs it that way
-still, for comparison). Printed, over the measured ``--duration`` (default 30 s):
+still, for comparison). The clients run in a process of their own, and so does the
+gateway: the subscriber here shares its interpreter with neither. Printed, over the measured
+``--duration`` (default 30 s):
 
     rest.state req_per_s=N p50_ms=N p99_ms=N errors=N attitude_hz=N attitude_min_hz=N
 
 ``attitude_hz`` is the mean rate of attitude messages; ``attitude_min_hz`` the lowest rate in
-any whole second of the run. Goal: >= 200 req/s, p99 < 50 ms, 0 errors, attitude >= 99 Hz
+any whole second of the run. A second line, ``rest.gateway attitude_put_hz=N
+samples_per_s=N``, is the gateway's own count of attitude puts and samples read over the
+same window (from ``/stats``), to tell a gateway that falls behind from messages lost on the way.
+Goal: >= 200 req/s, p99 < 50 ms, 0 errors, attitude >= 99 Hz
 throughout (the default publish rate is 100 Hz).
 """
 
@@ -122,6 +127,29 @@ async def _load(host: str, port: int, clients: int, duration: float) -> tuple[li
     return latencies, errors
 
 
+def _load_child(argv: list[str]) -> int:
+    """``--load HOST PORT CLIENTS SECONDS [httpx]``: the load in a process of its own; says
+    ``started`` when it begins, then prints the latencies and the error count as JSON."""
+    host, port, clients, duration = argv[0], int(argv[1]), int(argv[2]), float(argv[3])
+    print("started", flush=True)
+    if argv[4:] == ["httpx"]:
+        load = _load_httpx(f"http://{host}:{port}", clients, duration)
+    else:
+        load = _load(host, port, clients, duration)
+    latencies, errors = asyncio.run(load)
+    print(json.dumps({"latencies": latencies, "errors": errors}), flush=True)
+    return 0
+
+
+def _gateway_counts(base: str) -> tuple[float, int, int]:
+    """(uptime s, attitude messages put, samples read) by the gateway's own counters."""
+    import httpx
+
+    stats = httpx.get(f"{base}/stats", timeout=10).json()
+    attitude = stats["publishers"]["zenoh/attitude"]["published"]
+    return float(stats["uptime_s"]), int(attitude), int(stats["pipeline"]["samples"])
+
+
 def _wait_ready(base: str, timeout: float) -> bool:
     import httpx
 
@@ -137,6 +165,8 @@ def _wait_ready(base: str, timeout: float) -> bool:
 
 
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["--load"]:
+        return _load_child(argv[1:])
     parser = argparse.ArgumentParser(prog="stabplat bench rest", description=__doc__)
     parser.add_argument("--duration", type=float, default=30.0, help="measured seconds")
     parser.add_argument("--clients", type=int, default=20, help="concurrent REST clients")
@@ -190,16 +220,26 @@ def main(argv: list[str]) -> int:
                 session.declare_subscriber("stabplat/bench/attitude", on_attitude),
             ):
                 time.sleep(args.warmup)
+                # The clients run in a process of their own: sharing this one's interpreter
+                # with the subscriber, they would hold up its callbacks (and Zenoh, seeing a
+                # slow subscriber, drops: the gateway's puts use DROP congestion control).
+                client = subprocess.Popen(
+                    [sys.executable, str(Path(__file__).resolve()), "--load", "127.0.0.1",
+                     str(http_port), str(args.clients), str(args.duration),
+                     *(["httpx"] if args.httpx else [])],
+                    cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                )  # fmt: skip
+                assert client.stdout is not None
+                client.stdout.readline()  # "started"
                 recording.set()
                 started = time.monotonic()
-                load = (
-                    _load_httpx(base, args.clients, args.duration)
-                    if args.httpx
-                    else _load("127.0.0.1", http_port, args.clients, args.duration)
-                )
-                latencies, errors = asyncio.run(load)
+                before = _gateway_counts(base)
+                result = json.loads(client.stdout.readline() or "{}")
                 span = time.monotonic() - started
                 recording.clear()
+                client.wait(timeout=30)
+                latencies, errors = result.get("latencies", []), result.get("errors", -1)
+                after = _gateway_counts(base)
         finally:
             for proc in (gateway, sim):
                 proc.send_signal(signal.SIGINT if proc is sim else signal.SIGTERM)
@@ -219,6 +259,11 @@ def main(argv: list[str]) -> int:
         f"rest.state req_per_s={len(ms) / span:.0f} p50_ms={np.percentile(ms, 50):.1f} "
         f"p99_ms={np.percentile(ms, 99):.1f} errors={errors} "
         f"attitude_hz={len(t) / span:.1f} attitude_min_hz={per_second.min() if whole else 0}"
+    )
+    window = after[0] - before[0]
+    print(
+        f"rest.gateway attitude_put_hz={(after[1] - before[1]) / window:.1f} "
+        f"samples_per_s={(after[2] - before[2]) / window:.0f}"
     )
     return 0
 

@@ -523,10 +523,16 @@ class Gateway:
     def estimator_state(self) -> str:
         return str(self.pipeline.estimator.state)
 
-    def attitude(self, batch: Batch | None = None) -> m.Attitude | None:
+    def attitude(self, batch: Batch | None = None, row: int = -1) -> m.Attitude | None:
+        """The attitude of row ``row`` of ``batch`` (default: the newest of the newest)."""
         batch = batch or self.pipeline.latest_estimated
         if batch is None or batch.estimate is None:
             return None
+        if row not in (-1, len(batch.estimate.t) - 1):  # an older row: the Zenoh catch-up
+            if not _finite_estimate(batch.estimate):
+                return None
+            state = self.estimator_state()
+            return views.attitude(self.device, batch, self.clock_info(batch), state, row)
         return self._snapshot(  # type: ignore[no-any-return]
             "attitude",
             batch,

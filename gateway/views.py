@@ -132,21 +132,22 @@ def clock_info(estimate: ClockEstimate, wall_offset_s: float) -> m.ClockInfo:
 
 
 def attitude(
-    device: str, batch: Batch, clock: m.ClockInfo, estimator_state: str
+    device: str, batch: Batch, clock: m.ClockInfo, estimator_state: str, row: int = -1
 ) -> m.Attitude | None:
-    """The newest row of an estimated block (None when it holds no estimate)."""
+    """Row ``row`` (default the newest) of an estimated block (None when it holds no
+    estimate)."""
     e = batch.estimate
     if e is None or len(e.t) == 0:
         return None
-    t_board = float(e.t[-1])
+    t_board = float(e.t[row])
     return m.Attitude(
         device=device,
         t_board_s=t_board,
         t_host=t_board * (1 + clock.drift_ppm * 1e-6) + clock.offset_s,
-        q=tuple(float(x) for x in np.asarray(e.q)[-1]),  # type: ignore[arg-type]
-        euler_deg=_wrapped(np.asarray(e.euler_deg)[-1]),
-        sigma_deg=_vec(np.asarray(e.sigma_deg)[-1]),
-        rate_dps=_vec(np.degrees(np.asarray(e.rate).reshape(-1, 3)[-1])),
+        q=tuple(float(x) for x in np.asarray(e.q)[row]),  # type: ignore[arg-type]
+        euler_deg=_wrapped(np.asarray(e.euler_deg)[row]),
+        sigma_deg=_vec(np.asarray(e.sigma_deg)[row]),
+        rate_dps=_vec(np.degrees(np.asarray(e.rate).reshape(-1, 3)[row])),
         estimator_state=estimator_state,
         clock=clock,
     )

@@ -43,7 +43,9 @@ from concurrent.futures import Future
 from contextlib import AbstractContextManager, nullcontext
 from typing import Any, Protocol
 
+import numpy as np
 import zenoh
+from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from gateway import models as m
@@ -126,6 +128,29 @@ class _Every:
             self._next = now + period
         return True
 
+    def due_rows(self, t: NDArray[np.float64]) -> list[int]:
+        """The rows of a block (times ``t`` (M,), increasing) that are due: one per period of
+        ``t``, the newest row before the next one is due, so a 10 ms block gives its last row
+        and a block that holds 100 ms of samples (a late read) gives ten, not one."""
+        if len(t) == 0:
+            return []
+        period = 1.0 / self.hz
+        if float(t[-1]) < self._next - 2.0 * period:  # the clock went back
+            self._next = float(t[0])
+        slack = 0.2 * period
+        rows: list[int] = []
+        i = int(np.searchsorted(t, self._next - slack))
+        while i < len(t):
+            now = float(t[i])
+            self._next += period
+            if self._next <= now:
+                self._next = now + period
+            # of the rows up to the next due one, the newest (a whole block: its last row)
+            last = int(np.searchsorted(t, self._next - slack)) - 1
+            rows.append(last)
+            i = last + 1
+        return rows
+
 
 # Servo follows the estimated blocks; this long without one, fresh samples carry it instead.
 ESTIMATES_STALE_S = 0.1
@@ -134,7 +159,7 @@ ESTIMATES_STALE_S = 0.1
 class TelemetryViews(Protocol):
     """What the bridge publishes and answers queries with (the Gateway's views)."""
 
-    def attitude(self, batch: Batch | None = None) -> m.Attitude | None: ...
+    def attitude(self, batch: Batch | None = None, row: int = -1) -> m.Attitude | None: ...
     def drift(self, batch: Batch | None = None) -> m.Drift | None: ...
     def servo(self, batch: Batch | None = None) -> m.Servo | None: ...
     def health(self) -> m.Health: ...
@@ -395,7 +420,7 @@ class ZenohBridge:
             self._estimated_mono = batch.arrival_mono
             self._put_views(
                 batch,
-                attitude=self._attitude_every.due(t_board),
+                attitude=self._attitude_every.due_rows(batch.estimate.t),
                 drift=self._drift_every.due(t_board),
                 servo=self._servo_every.due(t_board),
             )
@@ -409,13 +434,15 @@ class ZenohBridge:
                     log.exception("encoding an imu message failed")
         stale = batch.arrival_mono - self._estimated_mono > ESTIMATES_STALE_S
         if stale and self._servo_every.due(t_board):
-            self._put_views(batch, attitude=False, drift=False, servo=True)
+            self._put_views(batch, attitude=[], drift=False, servo=True)
 
-    def _put_views(self, batch: Batch, *, attitude: bool, drift: bool, servo: bool) -> None:
+    def _put_views(self, batch: Batch, *, attitude: list[int], drift: bool, servo: bool) -> None:
+        """Put the attitude of each row in ``attitude``, and servo and drift if due."""
         views = self.views
         try:
-            if attitude:
-                self._put_model("attitude", views.attitude(batch))
+            last = len(batch.t_board_s) - 1
+            for row in attitude:
+                self._put_model("attitude", views.attitude(batch, -1 if row == last else row))
             if servo:
                 self._put_model("servo", views.servo(batch))
             if drift:
