@@ -16,8 +16,10 @@ gateway: the subscriber here shares its interpreter with neither. Printed, over 
 
 ``attitude_hz`` is the mean rate of attitude messages; ``attitude_min_hz`` the lowest rate in
 any whole second of the run. A second line, ``rest.gateway attitude_put_hz=N
-samples_per_s=N``, is the gateway's own count of attitude puts and samples read over the
-same window (from ``/stats``), to tell a gateway that falls behind from messages lost on the way.
+samples_per_s=N cpu_percent=N client_cpu_percent=N load=N``, is the gateway's own count of
+attitude puts and samples read over the same window (from ``/stats``), to tell a gateway that
+falls behind from messages lost on the way, the CPU of the gateway and of the clients (% of one
+core) and the machine's load average.
 Goal: >= 200 req/s, p99 < 50 ms, 0 errors, attitude >= 99 Hz
 throughout (the default publish rate is 100 Hz).
 """
@@ -27,6 +29,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -150,6 +153,12 @@ def _gateway_counts(base: str) -> tuple[float, int, int]:
     return float(stats["uptime_s"]), int(attitude), int(stats["pipeline"]["samples"])
 
 
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process, s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _wait_ready(base: str, timeout: float) -> bool:
     import httpx
 
@@ -234,9 +243,11 @@ def main(argv: list[str]) -> int:
                 recording.set()
                 started = time.monotonic()
                 before = _gateway_counts(base)
+                cpu_before = (_cpu_s(gateway.pid), _cpu_s(client.pid))
                 result = json.loads(client.stdout.readline() or "{}")
                 span = time.monotonic() - started
                 recording.clear()
+                cpu = (_cpu_s(gateway.pid) - cpu_before[0], _cpu_s(client.pid) - cpu_before[1])
                 client.wait(timeout=30)
                 latencies, errors = result.get("latencies", []), result.get("errors", -1)
                 after = _gateway_counts(base)
@@ -263,7 +274,9 @@ def main(argv: list[str]) -> int:
     window = after[0] - before[0]
     print(
         f"rest.gateway attitude_put_hz={(after[1] - before[1]) / window:.1f} "
-        f"samples_per_s={(after[2] - before[2]) / window:.0f}"
+        f"samples_per_s={(after[2] - before[2]) / window:.0f} "
+        f"cpu_percent={100 * cpu[0] / span:.1f} client_cpu_percent={100 * cpu[1] / span:.1f} "
+        f"load={os.getloadavg()[0]:.1f}"
     )
     return 0
 

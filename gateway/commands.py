@@ -65,9 +65,6 @@ class CommandCounters:
     unsendable: int = 0  # commands the encoder or the link refused outright (not retried)
     sender_errors: int = 0  # unexpected exceptions the sender thread survived
 
-    def as_dict(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in self.__slots__}  # type: ignore[attr-defined]
-
 
 @dataclass(slots=True)
 class _Pending:

@@ -518,8 +518,12 @@ class Pipeline:
         if len(frames) == 1:
             samples = frames[0].samples
         else:
-            samples = np.concatenate([f.samples for f in frames])
-            samples.flags.writeable = False  # as decoded: one signature for the kernels
+            # The frames' bytes joined, not np.concatenate: on a structured dtype that promotes
+            # the fields in Python (about 40 times slower, at hundreds of reads a second).
+            # Read-only, as decoded: one signature for the kernels.
+            samples = np.frombuffer(
+                b"".join([f.samples.tobytes() for f in frames]), dtype=frames[0].samples.dtype
+            )
         ticks = self._unwrapper.unwrap(samples["ticks"])
         if self._unwrapper.resets != self._board_resets_seen:
             # Ticks went back without a STATUS saying so (it was lost): a reboot all the same.

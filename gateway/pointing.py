@@ -282,7 +282,7 @@ def run_pointing(
             now = t_board
             if send_drift and now >= next_drift:
                 d = drift_correction(
-                    result, state, getattr(est, "drift_sigma", None), gate, last_drift
+                    result, state, est.drift_sigma, gate, last_drift
                 )
                 if d is not None:
                     last_drift = d.drift

@@ -190,6 +190,7 @@ class Gateway:
         self.started_mono = time.monotonic()
         self._config_lock = threading.Lock()
         self._snapshots: dict[str, tuple[Any, ...]] = {}
+        self._state_json: tuple[Any, Any, Any, bytes] | None = None  # inputs and the bytes
         self.refusals = Refusals()  # commands refused for want of authority (gateway.security)
         if shorthand:
             from gateway.runtime import wire
@@ -601,11 +602,29 @@ class Gateway:
         return value
 
     def state_json(self) -> bytes:
-        """``state()`` as JSON, serialised once per new state (``GET /state`` sends this)."""
+        """``state()`` as JSON, serialised once per new state (``GET /state`` sends this).
+
+        Answered from the last bytes while their inputs are the same objects (the newest
+        estimated block, the servo snapshot while fresh, the setpoint in force): a reader's
+        request then costs a few comparisons."""
+        held = self._state_json
+        estimated, servo = self.pipeline.latest_estimated, self._snapshots.get("servo")
+        if (
+            held is not None
+            and held[0] is estimated
+            and held[1] is servo
+            and held[2] is self.commanded
+            and servo is not None
+            and time.monotonic() - servo[2] < 1.0 / self._servo_hz()
+        ):
+            return held[3]
+        commanded = self.commanded
         state = self.state()
-        return self._snapshot(  # type: ignore[no-any-return]
+        body: bytes = self._snapshot(
             "state_json", state, lambda: state.model_dump_json().encode()
         )
+        self._state_json = (estimated, self._snapshots.get("servo"), commanded, body)
+        return body
 
     def health(self) -> m.Health:
         p = self.pipeline
@@ -649,14 +668,15 @@ class Gateway:
     def stats(self) -> m.Stats:
         link = views.counters_dict(self.link.status())
         link.pop("down_since", None)
+        counters = views.counters_dict
         publishers = {
-            "drift-correction": {**self.feedback_listener.counters(), **self.feedback_counters}
+            "drift-correction": {**counters(self.feedback_listener), **self.feedback_counters}
         }
         if self.recorder is not None:
-            publishers["recorder"] = self.recorder.counters()
+            publishers["recorder"] = counters(self.recorder)
         for publisher in self._publishers:
-            publishers.update(publisher.counters())
-        publishers["security"] = self.refusals.counters()
+            publishers.update(publisher.counters())  # one entry per key it publishes
+        publishers["security"] = counters(self.refusals)
         return views.stats(
             self.device,
             uptime_s=time.monotonic() - self.started_mono,

@@ -109,12 +109,13 @@ def capabilities(
 
 
 def counters_dict(counters: Any) -> dict[str, Any]:
-    """The one way a counters object becomes a dict: a dataclass's public fields, or a
-    mapping as it is (``as_dict()`` where the object has one)."""
+    """The one way a counters object becomes a dict: a mapping as it is, a long-lived part's
+    ``counters()`` (listeners, sinks, the recorder, the refusals), or a counters dataclass's
+    public fields (pipeline, commands, decoder, link)."""
     if isinstance(counters, Mapping):
         return dict(counters)
-    if hasattr(counters, "as_dict"):
-        return dict(counters.as_dict())
+    if hasattr(counters, "counters") and callable(counters.counters):
+        return dict(counters.counters())
     if dataclasses.is_dataclass(counters) and not isinstance(counters, type):
         return {
             f.name: getattr(counters, f.name)

@@ -6,6 +6,7 @@ server stops; nothing is opened at import time or when the app object is built.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import AsyncIterator, Callable, Sequence
 from contextlib import AbstractContextManager, asynccontextmanager
 from typing import Any
@@ -39,6 +40,15 @@ streams over Zenoh under `stabplat/<device>/`.
 """
 
 
+# FastAPI's OpenTelemetry hook (newer FastAPI) looks the providers up on every request; nothing
+# here configures OpenTelemetry, so it is off and a read of /state costs that much less.
+_NO_TELEMETRY: dict[str, Any] = (
+    {"telemetry": {"tracing": False, "metrics": False}}
+    if "telemetry" in inspect.signature(FastAPI.__init__).parameters
+    else {}
+)
+
+
 def create_app(
     settings: GatewaySettings,
     gateway_factory: Callable[[GatewaySettings], Gateway] = build_gateway,
@@ -63,6 +73,7 @@ def create_app(
             app.state.gateway = None
 
     app = FastAPI(
+        **_NO_TELEMETRY,
         title="stabplat gateway",
         version="1",
         description=_DESCRIPTION,

@@ -8,6 +8,7 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import pytest
 from gateway_fakes import FakeBoard
 from gateway_helpers import make_settings, serve, wait_for
 
@@ -15,7 +16,7 @@ from estimator.core import Estimate
 from gateway import models as m
 from gateway import views
 from gateway.commands import CommandCounters
-from gateway.pipeline import Batch
+from gateway.pipeline import Batch, QueuedListener
 from gateway.runtime import STARTING_KERNELS
 from gateway.service import Gateway, _f32_deg
 from gateway.settings import GatewaySettings
@@ -89,6 +90,12 @@ def test_counters_become_dicts_one_way() -> None:
     counters = CommandCounters(sent=3, acked=2)
     assert views.counters_dict(counters)["sent"] == 3
     assert views.counters_dict({"a": 1}) == {"a": 1}
+    listener = QueuedListener("x", lambda item: None)
+    listener.submit(1)
+    assert views.counters_dict(listener) == listener.counters()
+    assert views.counters_dict(listener)["submitted"] == 1
+    with pytest.raises(TypeError):
+        views.counters_dict(3)
 
 
 def test_rest_answers_while_the_gateway_is_still_starting(tmp_path: Path) -> None:
