@@ -50,6 +50,7 @@ __all__ = [
     "Listener",
     "RawListener",
     "QueuedListener",
+    "InlineListener",
     "Pipeline",
     "EstimatorLike",
     "EstimateLike",
@@ -241,6 +242,59 @@ class QueuedListener(Generic[_Item]):
 
     def __repr__(self) -> str:
         return f"QueuedListener(name={self.name!r}, **{self.counters()})"
+
+
+class InlineListener(Generic[_Item]):
+    """A consumer run on the submitting thread, for work that is rare and quick (the pointing
+    feedback: a few times a second, when ``accept`` says it is due). Waking a thread of its own
+    would cost the reader more: on a loaded machine the woken thread can preempt the reader
+    while it holds the interpreter lock. Same counters as :class:`QueuedListener` (it never
+    queues, so never drops); ``handle`` must not block."""
+
+    busy = False
+
+    def __init__(
+        self,
+        name: str,
+        handle: Callable[[_Item], None],
+        accept: Callable[[_Item], bool] | None = None,
+    ) -> None:
+        self.name = name
+        self._handle = handle
+        self._accept = accept
+        self.submitted = 0
+        self.handled = 0
+        self.errors = 0
+
+    def submit(self, item: _Item) -> None:
+        if self._accept is not None and not self._accept(item):
+            return
+        self.submitted += 1
+        try:
+            self._handle(item)
+            self.handled += 1
+        except Exception:  # a consumer's bug must not stop the reader
+            self.errors += 1
+            if self.errors <= 5:
+                log.exception("listener %s failed on an item", self.name)
+
+    def counters(self) -> dict[str, int]:
+        return {
+            "submitted": self.submitted,
+            "handled": self.handled,
+            "dropped": 0,
+            "errors": self.errors,
+            "queued": 0,
+        }
+
+    def start(self) -> None:
+        """Nothing to start (the interface of :class:`QueuedListener`)."""
+
+    def stop(self) -> None:
+        """Nothing to stop."""
+
+    def __repr__(self) -> str:
+        return f"InlineListener(name={self.name!r}, **{self.counters()})"
 
 
 class RateWindow:

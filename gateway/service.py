@@ -29,7 +29,7 @@ from gateway.commands import CommandOutcome
 from gateway.errors import ConfigError, NotReadyError, SetpointLimitError
 from gateway.events import board_mode_of
 from gateway.feedback import FeedbackGate, attitude_reference, drift_correction
-from gateway.pipeline import Batch, EstimatorLike, QueuedListener
+from gateway.pipeline import Batch, EstimatorLike, InlineListener
 from gateway.security import Refusals
 from gateway.settings import RUNTIME_SECTIONS, GatewaySettings, persist_sections
 from gateway.transports import Transport
@@ -69,7 +69,7 @@ _WIRE_ACTION = {
 }  # REALIGN is no board mode action: it sends an AttitudeReference (submit_mode)
 # An estimator this far behind the telemetry is failing (a block is 10 ms by default).
 ESTIMATE_LAG_S = 2.0
-_ESTIMATE_FIELDS = ("q", "euler_deg", "sigma_deg", "rate", "drift")
+_FIELDS = ("q", "euler_deg", "sigma_deg", "rate", "drift")  # of an estimate, all finite
 # Default frames, as gimbal users expect: roll and pitch held level, azimuth follows the base.
 _DEFAULT_FRAMES = (m.AxisFrame.LOCK, m.AxisFrame.LOCK, m.AxisFrame.FOLLOW)
 
@@ -168,13 +168,11 @@ class Gateway:
         self.zenoh: Any = None  # the Zenoh bridge, once attached (attach_zenoh)
         self._publishers: list[Publisher] = []
         # Feedback to the board (drift, attitude reference) is a listener of its own (the root
-        # adds it to the pipeline). It takes an estimated block only when something is due, so
-        # it costs nothing when off and PATCH /config switches it live.
-        self.feedback_listener: QueuedListener[Batch] = QueuedListener(
-            "drift-correction",
-            self._track,
-            maxsize=64,
-            accept=self._feedback_due,
+        # adds it to the pipeline). It takes an estimated block only when something is due (a
+        # few times a second), on the reader thread, and hands the command to the sender; it
+        # costs nothing when off and PATCH /config switches it live.
+        self.feedback_listener: InlineListener[Batch] = InlineListener(
+            "drift-correction", self._track, accept=self._feedback_due
         )
         self._lock = threading.Lock()
         self.commanded: m.Commanded | None = None
@@ -700,8 +698,11 @@ class Gateway:
 def _finite_estimate(estimate: Any) -> bool:
     """Whether an estimate is usable: samples, all finite (attitude, sigma, rate, drift)."""
     try:
-        arrays = [np.asarray(getattr(estimate, k), dtype=np.float64) for k in _ESTIMATE_FIELDS]
-        return len(estimate.t) > 0 and all(bool(np.all(np.isfinite(a))) for a in arrays)
+        # One sum per field: NaN and ±inf carry through it (a finite value so large that the
+        # sum overflows is no usable estimate either); cheaper than isfinite + all per array.
+        with np.errstate(over="ignore", invalid="ignore"):
+            sums = [np.asarray(getattr(estimate, k), dtype=np.float64).sum() for k in _FIELDS]
+            return len(estimate.t) > 0 and math.isfinite(float(sum(sums)))
     except (AttributeError, TypeError, ValueError):
         return False
 

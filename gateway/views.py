@@ -141,7 +141,9 @@ def attitude(
     if e is None or len(e.t) == 0:
         return None
     t_board = float(e.t[row])
-    return m.Attitude(
+    # Built from floats computed here, 100 times a second: no validation (the test of the
+    # views checks that it is the validated model's JSON).
+    return m.Attitude.model_construct(
         device=device,
         t_board_s=t_board,
         t_host=t_board * (1 + clock.drift_ppm * 1e-6) + clock.offset_s,

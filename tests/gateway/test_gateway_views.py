@@ -60,6 +60,9 @@ def test_azimuth_is_published_in_plus_minus_180() -> None:
     assert math.isclose(servo.gimbal_deg[0], math.degrees(0.01), abs_tol=1e-9)
     attitude = views.attitude("d", batch, CLOCK, "running")
     assert attitude is not None
+    # built without validation: the same JSON as the validated model
+    validated = m.Attitude.model_validate(attitude.model_dump())
+    assert validated.model_dump_json() == attitude.model_dump_json()
     assert math.isclose(attitude.euler_deg[2], -0.01, abs_tol=1e-9)
     drift = views.drift("d", batch, CLOCK)
     assert drift is not None and math.isclose(drift.drift_dph[0], 1.0, rel_tol=1e-9)
