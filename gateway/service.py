@@ -1,9 +1,11 @@
-"""The gateway as one object: it owns the link, pipeline, command sender and Zenoh bridge.
+"""The gateway as one object: it runs the link, pipeline, command sender and Zenoh bridge.
 
-:class:`Gateway` is a context manager (entered by FastAPI's lifespan, or by a test) and the
-domain API both REST and Zenoh call: ``setpoint``, ``mode``, ``patch_config`` and the views
-``state``, ``health``, ``stats``, ``capabilities``. It raises domain errors
-(``gateway.errors``); turning them into HTTP status codes is the REST layer's job.
+The parts are built and wired by the composition root (``gateway.runtime.build_gateway``) and
+given to :class:`Gateway`, which enters and leaves them in order. It is a context manager
+(entered by FastAPI's lifespan, or by a test) and the domain API both REST and Zenoh call:
+``setpoint``, ``mode``, ``patch_config`` and the views ``state``, ``health``, ``stats``,
+``capabilities``. It raises domain errors (``gateway.errors``); turning them into HTTP status
+codes is the REST layer's job.
 
 It never opens anything at import time, and never exits on a link fault.
 """
@@ -114,11 +116,6 @@ def make_estimator_factory(
 
 
 _f32_deg = views.f32_deg  # the name its tests use
-
-
-def _vec(a: Any) -> tuple[float, float, float]:
-    v = np.asarray(a, dtype=np.float64).reshape(-1)
-    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 class Publisher(Protocol):
