@@ -79,8 +79,7 @@ async def _load_httpx(base: str, clients: int, duration: float) -> tuple[list[fl
 
 
 _REQUEST = (
-    b"GET /state HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept: */*\r\n"
-    b"User-Agent: stabplat-bench\r\n\r\n"
+    b"GET /state HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept: */*\r\nUser-Agent: stabplat-bench\r\n\r\n"
 )
 
 

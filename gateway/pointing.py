@@ -281,9 +281,7 @@ def run_pointing(
             state = str(est.state)
             now = t_board
             if send_drift and now >= next_drift:
-                d = drift_correction(
-                    result, state, est.drift_sigma, gate, last_drift
-                )
+                d = drift_correction(result, state, est.drift_sigma, gate, last_drift)
                 if d is not None:
                     last_drift = d.drift
                     drift_log.append((now, d.drift))

@@ -532,11 +532,11 @@ class Gateway:
         return self._snapshot(  # type: ignore[no-any-return]
             "attitude",
             batch,
-            lambda: views.attitude(
-                self.device, batch, self.clock_info(batch), self.estimator_state()
-            )
-            if _finite_estimate(batch.estimate)
-            else None,  # a failing estimator (health says so) is no attitude, never a 500
+            lambda: (
+                views.attitude(self.device, batch, self.clock_info(batch), self.estimator_state())
+                if _finite_estimate(batch.estimate)
+                else None
+            ),  # a failing estimator (health says so) is no attitude, never a 500
         )
 
     def drift(self, batch: Batch | None = None) -> m.Drift | None:
@@ -546,9 +546,11 @@ class Gateway:
         return self._snapshot(  # type: ignore[no-any-return]
             "drift",
             batch,
-            lambda: views.drift(self.device, batch, self.clock_info(batch))
-            if _finite_estimate(batch.estimate)
-            else None,
+            lambda: (
+                views.drift(self.device, batch, self.clock_info(batch))
+                if _finite_estimate(batch.estimate)
+                else None
+            ),
         )
 
     def board_mode(self, batch: Batch | None = None) -> BoardMode | None:
@@ -615,9 +617,7 @@ class Gateway:
             return held[3]
         commanded = self.commanded
         state = self.state()
-        body: bytes = self._snapshot(
-            "state_json", state, lambda: state.model_dump_json().encode()
-        )
+        body: bytes = self._snapshot("state_json", state, lambda: state.model_dump_json().encode())
         self._state_json = (estimated, self._snapshots.get("servo"), commanded, body)
         return body
 
