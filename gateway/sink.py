@@ -1,22 +1,28 @@
 """A pipeline consumer with its own thread, for the recorders and viewers outside the gateway.
 
 :class:`ThreadedSink` is both a pipeline listener (``submit(batch)``) and a raw listener
-(``submit_raw(data, arrival)``). Both only stamp the item with its time and queue it, on the
-reader thread; the subclass's ``handle`` runs on the sink's own thread, in arrival order. A
-live sink's queue drops its oldest item when full (counted), so the reader never waits; a
-lossless one (an export from a file, where nobody is waiting) blocks the reader instead.
+(``submit_raw(data, arrival)``). Both only stamp the item with its time and append it to a
+deque, on the reader thread: no lock, no wake-up of another thread. The sink's thread wakes
+every ``coalesce_s`` and runs the subclass's ``handle`` on what has gathered, in arrival order,
+giving the interpreter lock back between items, so the reader waits for it at most one item's
+work (not a whole burst, nor the interpreter's 5 ms switch interval). A live sink's deque drops
+its oldest item when full (counted), so the reader never waits; a lossless one (an export from
+a file, where nobody is waiting) blocks the reader instead, and wakes the sink for each item.
+
+:class:`gateway.pipeline.QueuedListener` is not reused here: it wakes its thread for every
+item (a thousand times a second for a 2 ms link), has no lossless mode, and drops an item to
+make room for its stop marker.
 
 It never touches the network or the disk itself; subclasses do, on their own thread.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import queue
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -45,7 +51,7 @@ class Item:
 
 
 class ThreadedSink(ABC):
-    """Queue on the reader thread, ``handle(item)`` on the sink's own thread."""
+    """Append on the reader thread, ``handle(item)`` on the sink's own thread."""
 
     name = "sink"
 
@@ -57,11 +63,16 @@ class ThreadedSink(ABC):
         stamp: Callable[[float], int] | None = None,
         coalesce_s: float = 0.0,
     ) -> None:
-        self._queue: queue.Queue[Item | None] = queue.Queue(maxsize=maxsize)
         self._lossless = lossless
-        # Wake at most every coalesce_s and take what has queued since: a sink that woke for
+        # Lossy: a full deque drops its oldest on append. Lossless: a free slot is taken first.
+        self._items: deque[Item] = deque(maxlen=None if lossless else maxsize)
+        self._maxsize = maxsize
+        self._space = threading.Semaphore(maxsize)
+        # Wake at most every coalesce_s and take what has gathered since: a sink woken for
         # every 2 ms read would contend with the reader for the GIL a thousand times a second.
         self.coalesce_s = 0.0 if lossless else coalesce_s
+        self._ready = threading.Event()  # set per item only when not coalescing
+        self._stopping = threading.Event()
         self.stamp = stamp or wall_stamp()
         self.submitted = 0
         self.handled = 0
@@ -86,16 +97,12 @@ class ThreadedSink(ABC):
     def _put(self, item: Item) -> None:
         self.submitted += 1
         if self._lossless:
-            self._queue.put(item)
-            return
-        while True:
-            try:
-                self._queue.put_nowait(item)
-                return
-            except queue.Full:
-                with contextlib.suppress(queue.Empty):
-                    self._queue.get_nowait()
-                    self.dropped += 1
+            self._space.acquire()  # blocks while maxsize items wait
+        elif len(self._items) >= self._maxsize:
+            self.dropped += 1  # the append below pushes the oldest out
+        self._items.append(item)
+        if not self.coalesce_s:
+            self._ready.set()
 
     # --- the sink's thread --------------------------------------------------------------------
 
@@ -110,24 +117,32 @@ class ThreadedSink(ABC):
 
     def _run(self) -> None:
         while True:
-            items = [self._queue.get()]
-            if self.coalesce_s > 0.0 and items[0] is not None:
-                time.sleep(self.coalesce_s)
-                with contextlib.suppress(queue.Empty):
-                    while True:
-                        items.append(self._queue.get_nowait())
-            for item in items:
-                if item is None:
-                    return
-                try:
-                    self.handle(item)
-                    self.handled += 1
-                except Exception:  # one bad item must not stop the sink
-                    self.errors += 1
-                    if self.errors <= 5:
-                        log.exception("%s failed on an item", self.name)
+            if self.coalesce_s:
+                self._stopping.wait(self.coalesce_s)
+            else:
+                self._ready.wait()
+                self._ready.clear()
+            self._drain()
+            if self._stopping.is_set() and not self._items:
+                return
+
+    def _drain(self) -> None:
+        while self._items:
+            item = self._items.popleft()
+            if self._lossless:
+                self._space.release()
+            try:
+                self.handle(item)
+                self.handled += 1
+            except Exception:  # one bad item must not stop the sink
+                self.errors += 1
+                if self.errors <= 5:
+                    log.exception("%s failed on an item", self.name)
+            if self.coalesce_s:
+                time.sleep(0)  # let a waiting reader take the GIL between items
 
     def start(self) -> None:
+        self._stopping.clear()
         self._thread = threading.Thread(target=self._run, name=f"stabplat-{self.name}", daemon=True)
         self._thread.start()
 
@@ -135,7 +150,8 @@ class ThreadedSink(ABC):
         """Handle everything queued, then stop the thread."""
         if self._thread is None:
             return
-        self._queue.put(None)  # after the items already queued
+        self._stopping.set()
+        self._ready.set()
         self._thread.join()
         self._thread = None
 
@@ -151,7 +167,7 @@ class ThreadedSink(ABC):
             "handled": self.handled,
             "dropped": self.dropped,
             "errors": self.errors,
-            "queued": self._queue.qsize(),
+            "queued": len(self._items),
         }
 
     def __repr__(self) -> str:
