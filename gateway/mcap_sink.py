@@ -15,7 +15,10 @@ topic          message                                                          
 
 Log time is the host's Unix time of the read (for an export, the recorded time of the read),
 kept non-decreasing. Everything is written on the sink's thread (gateway.sink), never on the
-reader thread.
+reader thread. The JSON of ``/imu`` and ``/wire`` is made by ``orjson`` straight from the
+batch's arrays (one C call per message, no Python float per sample: the stdlib's ``json`` took
+1.5 ms a batch, and held the interpreter lock all along); the views' models are pydantic's
+JSON.
 """
 
 from __future__ import annotations
@@ -26,10 +29,13 @@ import os
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+
 from gateway import models as m
+from gateway.pipeline import Batch
 from gateway.sink import Item, ThreadedSink
 
-__all__ = ["McapSink", "TOPICS", "require_mcap"]
+__all__ = ["McapSink", "TOPICS", "require_mcap", "imu_json", "wire_json"]
 
 SERVO_PERIOD_NS = 20_000_000  # 50 Hz
 HEALTH_PERIOD_NS = 1_000_000_000
@@ -79,10 +85,36 @@ _SCHEMA_NAMES = {
 def require_mcap() -> Any:
     """The ``mcap`` writer module, or a clear error naming the extra that installs it."""
     try:
+        import orjson  # noqa: F401  (the messages' JSON)
         from mcap import writer
     except ImportError as exc:
-        raise RuntimeError("MCAP needs the 'mcap' package: pip install 'stabplat[viz]'") from exc
+        raise RuntimeError(
+            "MCAP needs the 'mcap' and 'orjson' packages: pip install 'stabplat[viz]'"
+        ) from exc
     return writer
+
+
+def imu_json(batch: Batch) -> bytes:
+    """The ``/imu`` message of one batch (schema ``stabplat.ImuBatch``), float64 as it is."""
+    import orjson
+
+    return orjson.dumps(
+        {
+            "index": batch.index,
+            "t_board_s": np.ascontiguousarray(batch.t_board_s),
+            "gyro_radps": np.ascontiguousarray(batch.gyro),
+            "acc_mps2": np.ascontiguousarray(batch.acc),
+            "gimbal_rad": np.ascontiguousarray(batch.gimbal),
+        },
+        option=orjson.OPT_SERIALIZE_NUMPY,
+    )
+
+
+def wire_json(t_ns: int, data: bytes) -> bytes:
+    """The ``/wire`` message of one read (schema ``stabplat.Wire``)."""
+    import orjson
+
+    return orjson.dumps({"t_host": t_ns / 1e9, "data": base64.b64encode(data).decode()})
 
 
 class McapSink(ThreadedSink):
@@ -148,22 +180,14 @@ class McapSink(ThreadedSink):
     def handle(self, item: Item) -> None:
         gw, t_ns = self.gateway, item.t_ns
         if item.raw is not None:
-            body = {"t_host": t_ns / 1e9, "data": base64.b64encode(item.raw).decode()}
-            self._write("/wire", t_ns, json.dumps(body))
+            self._write("/wire", t_ns, wire_json(t_ns, item.raw))
         batch = item.batch
         if batch is not None and batch.estimate is not None:
             attitude = gw.attitude(batch)
             if attitude is not None:
                 self._write("/attitude", t_ns, attitude.model_dump_json())
         elif batch is not None:
-            imu = {
-                "index": batch.index,
-                "t_board_s": batch.t_board_s.tolist(),
-                "gyro_radps": batch.gyro.tolist(),
-                "acc_mps2": batch.acc.tolist(),
-                "gimbal_rad": batch.gimbal.tolist(),
-            }
-            self._write("/imu", t_ns, json.dumps(imu))
+            self._write("/imu", t_ns, imu_json(batch))
             if t_ns >= self._next_servo:
                 self._next_servo = t_ns + SERVO_PERIOD_NS
                 servo = gw.servo(batch)
