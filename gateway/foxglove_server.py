@@ -16,8 +16,9 @@ topic               message                                                     
 The quaternion convention (estimator.quaternion) maps platform vectors to the reference frame,
 which is exactly the rotation of a FrameTransform from parent ``world`` to child ``platform``.
 The server has its own SDK context, so two gateways in one process do not mix. The reader
-thread only decides (rate limits) and queues; messages are built and logged on the sink's
-thread.
+thread only decides (rate limits, and whether a client subscribes to a channel that is due)
+and queues; messages are built and logged on the sink's thread, and only for the channels
+some client subscribes to (``Channel.has_sinks``): nobody watching costs nothing.
 """
 
 from __future__ import annotations
@@ -129,57 +130,44 @@ class FoxgloveSink(ThreadedSink):
             self._server.stop()
             self._server = None
 
+    def _watched(self, *topics: str) -> bool:
+        """Does some client subscribe to one of ``topics``? (a call into the SDK, no I/O)"""
+        return any(self._channels[t].has_sinks() for t in topics)
+
     def wants(self, batch: Batch) -> bool:
-        # On the reader thread: one block in two, one batch in ten, not every one.
+        # On the reader thread: one block in two, one batch in ten, not every one, and only
+        # when a client subscribes to what would be logged.
         now = batch.arrival_mono
         if batch.estimate is not None:
-            if now >= self._next_fast:
-                self._next_fast = now + 1.0 / FAST_HZ
-                return True
+            if now < self._next_fast:
+                return False
+            self._next_fast = now + 1.0 / FAST_HZ
+            return self._watched("/tf", "/attitude", "/rates", "/drift", "/health")
+        if now < self._next_servo:
             return False
-        if now >= self._next_servo:
-            self._next_servo = now + 1.0 / FAST_HZ
-            return True
-        return False
+        self._next_servo = now + 1.0 / FAST_HZ
+        return self._watched("/gimbal", "/health")
 
     def _log(self, topic: str, msg: Any, t_ns: int) -> None:
         self._channels[topic].log(msg, log_time=t_ns)
         self.logged += 1
 
     def handle(self, item: Item) -> None:
-        from foxglove.messages import FrameTransform, Quaternion, Timestamp, Vector3
-
         gw, t_ns, batch = self.gateway, self.log_time(item.t_ns), item.batch
         if batch is None:
             return
         if batch.estimate is not None:
-            att = gw.attitude(batch)
-            if att is not None:
-                w, x, y, z = att.q
-                self._log(
-                    "/tf",
-                    FrameTransform(
-                        timestamp=Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000),
-                        parent_frame_id="world",
-                        child_frame_id="platform",
-                        translation=Vector3(x=0.0, y=0.0, z=0.0),
-                        rotation=Quaternion(x=x, y=y, z=z, w=w),
-                    ),
-                    t_ns,
-                )
-                self._log(
-                    "/attitude",
-                    {**_axes("", att.euler_deg, "_deg"), **_axes("sigma_", att.sigma_deg, "_deg")},
-                    t_ns,
-                )
-                self._log("/rates", _axes("", att.rate_dps, "_dps"), t_ns)
-            if batch.arrival_mono >= self._next_drift:
+            if self._watched("/tf", "/attitude", "/rates"):
+                att = gw.attitude(batch)
+                if att is not None:
+                    self._log_attitude(att, t_ns)
+            if batch.arrival_mono >= self._next_drift and self._watched("/drift"):
                 self._next_drift = batch.arrival_mono + 1.0 / DRIFT_HZ
                 drift = gw.drift(batch)
                 if drift is not None:
                     d = drift.drift_dph
                     self._log("/drift", {"x_dph": d[0], "y_dph": d[1], "z_dph": d[2]}, t_ns)
-        else:
+        elif self._watched("/gimbal"):
             servo = gw.servo(batch)
             if servo is not None:
                 gimbal = {
@@ -189,9 +177,35 @@ class FoxgloveSink(ThreadedSink):
                     "board_mode": servo.board_mode,
                 }
                 self._log("/gimbal", gimbal, t_ns)
-        if t_ns >= self._next_health:
+        if t_ns >= self._next_health and self._watched("/health"):
             self._next_health = t_ns + HEALTH_PERIOD_NS
             self._log("/health", gw.health().model_dump(mode="json"), t_ns)
+
+    def _log_attitude(self, att: m.Attitude, t_ns: int) -> None:
+        """``/tf``, ``/attitude`` and ``/rates`` of one attitude, each if subscribed."""
+        if self._watched("/tf"):
+            from foxglove.messages import FrameTransform, Quaternion, Timestamp, Vector3
+
+            w, x, y, z = att.q
+            self._log(
+                "/tf",
+                FrameTransform(
+                    timestamp=Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000),
+                    parent_frame_id="world",
+                    child_frame_id="platform",
+                    translation=Vector3(x=0.0, y=0.0, z=0.0),
+                    rotation=Quaternion(x=x, y=y, z=z, w=w),
+                ),
+                t_ns,
+            )
+        if self._watched("/attitude"):
+            self._log(
+                "/attitude",
+                {**_axes("", att.euler_deg, "_deg"), **_axes("sigma_", att.sigma_deg, "_deg")},
+                t_ns,
+            )
+        if self._watched("/rates"):
+            self._log("/rates", _axes("", att.rate_dps, "_dps"), t_ns)
 
     def counters(self) -> dict[str, int]:
         return {**super().counters(), "logged": self.logged}
