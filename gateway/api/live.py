@@ -6,7 +6,9 @@ there is something new), ``drift`` at 5 Hz, ``health`` at 2 Hz, ``stats`` at 1 H
 ``commanded`` (the body of ``GET /setpoint``, ``null`` when none) whenever it changes.
 
 The stream reads the gateway's views on the event loop at its own pace: nothing is added to
-the reader thread, and a slow or gone client costs nothing but its own connection.
+the reader thread, and a slow or gone client costs nothing but its own connection. The views
+are snapshots (one model per batch), and an event is encoded once per snapshot however many
+pages stream it.
 """
 
 from __future__ import annotations
@@ -51,10 +53,20 @@ def live_counters(request_or_app: Any) -> LiveCounters:
     return counters  # type: ignore[no-any-return]
 
 
+# event name -> (the model last encoded, its event): the streams share one encoding
+_encoded: dict[str, tuple[BaseModel, str]] = {}
+
+
 def sse_event(name: str, data: BaseModel | None) -> str:
     """One server-sent event: ``event: name`` and the model's JSON (``null`` for None)."""
-    body = "null" if data is None else data.model_dump_json()
-    return f"event: {name}\ndata: {body}\n\n"
+    if data is None:
+        return f"event: {name}\ndata: null\n\n"
+    held = _encoded.get(name)
+    if held is not None and held[0] is data:
+        return held[1]
+    event = f"event: {name}\ndata: {data.model_dump_json()}\n\n"
+    _encoded[name] = (data, event)
+    return event
 
 
 async def _events(gateway: Gateway, hz: float, counters: LiveCounters) -> AsyncIterator[str]:
