@@ -1,17 +1,27 @@
 """What the live page, Foxglove and MCAP cost the gateway: imu latency with them off and on.
 
-Two runs of the same set-up as ``stabplat bench gateway`` (the simulated board on a pty, the
-gateway reading it, a Zenoh subscriber timing ``stabplat/bench/imu``), one after the other:
-first plain, then with ``--record-mcap`` and ``--foxglove`` on, a client streaming ``GET /live``
-(the page's stream) and a Foxglove WebSocket client subscribed to ``/attitude``. Latency as in
-bench_gateway (the newest sample's host time to the subscriber's callback). Printed:
+Runs of the same set-up as ``stabplat bench gateway`` (the simulated board on a pty, the
+gateway reading it, a Zenoh subscriber timing ``stabplat/bench/imu``): plain, and with
+``--record-mcap`` and ``--foxglove`` on, a client streaming ``GET /live`` (the page's stream)
+and a Foxglove WebSocket client subscribed to ``/attitude``. The two clients run in a process of
+their own, as a browser and the Foxglove app do, so their work does not count against the
+subscriber that times the gateway; each run is measured from the first attitude on (and, with
+the viewers on, once both clients receive), after ``--warmup`` more seconds. Latency as in
+bench_gateway: the newest sample's host time to the subscriber's callback, and the gateway's
+share (serial read to callback). ``--repeat N`` runs off and on N times, alternating which goes
+first; figures are medians over the runs, ``delta_ms`` the median of the paired differences.
+Printed:
 
     viz.latency p99_ms_off=N p99_ms_on=M delta_ms=D
+    viz.latency_in_gateway p99_ms_off=N p99_ms_on=M delta_ms=D
     viz.latency p50_ms_off=N p50_ms_on=M
     viz.cpu percent_off=N percent_on=M
     viz.clients live_events=N foxglove_messages=N mcap_bytes=N
 
-The target: ``delta_ms`` (p99 on minus off) within 1 ms. ``--duration S`` (default 30) per run.
+The target: ``delta_ms`` (p99 on minus off) within 1 ms. ``--on mcap,foxglove,live`` chooses
+what is on (default all three); ``--each`` adds one run of each alone per repeat and prints
+``viz.each on=NAME p99_delta_ms=D in_gateway_delta_ms=D cpu_delta_percent=C`` for each.
+``--duration S`` (default 30) per run.
 """
 
 from __future__ import annotations
@@ -21,6 +31,7 @@ import asyncio
 import importlib.util
 import json
 import signal
+import statistics
 import struct
 import subprocess
 import sys
@@ -47,17 +58,28 @@ def _bench_gateway() -> Any:
 _bg = _bench_gateway()
 
 
+VIEWERS = ("mcap", "foxglove", "live")
+
+
 class _Clients:
-    """The page's stream and a Foxglove subscriber, on threads of their own."""
+    """The page's stream and a Foxglove subscriber (port 0: not that one), on threads."""
 
     def __init__(self, http_port: int, fox_port: int) -> None:
         self.live_events = 0
         self.fox_messages = 0
         self._stop = threading.Event()
-        self._threads = [
-            threading.Thread(target=self._live, args=(http_port,), daemon=True),
-            threading.Thread(target=lambda: asyncio.run(self._fox(fox_port)), daemon=True),
-        ]
+        self._threads = []
+        if http_port:
+            self._threads.append(threading.Thread(target=self._live, args=(http_port,)))
+        if fox_port:
+            self._threads.append(threading.Thread(target=lambda: asyncio.run(self._fox(fox_port))))
+        for t in self._threads:
+            t.daemon = True
+        self.wanted = (bool(http_port), bool(fox_port))
+
+    def receiving(self) -> bool:
+        live, fox = self.wanted
+        return (not live or self.live_events > 0) and (not fox or self.fox_messages > 0)
 
     def start(self) -> None:
         for t in self._threads:
@@ -110,7 +132,21 @@ class _Clients:
                 await asyncio.sleep(0.5)
 
 
-def _run(args: argparse.Namespace, viz: bool) -> dict[str, Any]:
+def clients_main(http_port: int, fox_port: int) -> int:
+    """The clients' process: ``ready`` once both receive, the counts as JSON at stdin's end."""
+    clients = _Clients(http_port, fox_port)
+    clients.start()
+    deadline = time.monotonic() + 60
+    while not clients.receiving() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    print("ready" if clients.receiving() else "not receiving", flush=True)
+    sys.stdin.read()  # the bench closes it when the run ends
+    clients.stop()
+    print(json.dumps({"live_events": clients.live_events, "fox": clients.fox_messages}))
+    return 0
+
+
+def _run(args: argparse.Namespace, on: frozenset[str]) -> dict[str, Any]:
     import zenoh
 
     from gateway.imu_codec import decode_imu
@@ -118,6 +154,7 @@ def _run(args: argparse.Namespace, viz: bool) -> dict[str, Any]:
     http_port, zenoh_port, fox_port = _bg._free_port(), _bg._free_port(), _bg._free_port()
     endpoint = f"tcp/127.0.0.1:{zenoh_port}"
     latencies: list[float] = []
+    host_latencies: list[float] = []
     recording = threading.Event()
     lock = threading.Lock()
 
@@ -127,6 +164,7 @@ def _run(args: argparse.Namespace, viz: bool) -> dict[str, Any]:
             batch = decode_imu(sample.payload.to_bytes())
             with lock:
                 latencies.append(received - float(batch.t_host[-1]))
+                host_latencies.append(received - batch.t_read_host)
 
     sim = subprocess.Popen(
         [sys.executable, "-m", "gateway.cli", "sim", "--pty", "--scenario", args.scenario,
@@ -145,10 +183,18 @@ def _run(args: argparse.Namespace, viz: bool) -> dict[str, Any]:
             "--zenoh-listen", endpoint, "--config", str(Path(tmp) / "bench.toml"),
             "--log-level", "WARNING",
         ]  # fmt: skip
-        if viz:
-            cmd += ["--record-mcap", str(mcap), "--foxglove", f"127.0.0.1:{fox_port}"]
+        if "mcap" in on:
+            cmd += ["--record-mcap", str(mcap)]
+        if "foxglove" in on:
+            cmd += ["--foxglove", f"127.0.0.1:{fox_port}"]
         gateway = subprocess.Popen(cmd, cwd=ROOT)
-        clients = _Clients(http_port, fox_port) if viz else None
+        clients: subprocess.Popen[str] | None = None
+        if on & {"foxglove", "live"}:
+            clients = subprocess.Popen(
+                [sys.executable, str(Path(__file__).resolve()), "--clients",
+                 str(http_port if "live" in on else 0), str(fox_port if "foxglove" in on else 0)],
+                cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+            )  # fmt: skip
         config = zenoh.Config()
         config.insert_json5("mode", '"client"')
         config.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -159,8 +205,10 @@ def _run(args: argparse.Namespace, viz: bool) -> dict[str, Any]:
                 zenoh.open(config) as session,
                 session.declare_subscriber("stabplat/bench/imu", on_imu),
             ):
+                _bg._wait_attitude(http_port, 300.0)  # the gateway starts in the background
                 if clients is not None:
-                    clients.start()
+                    assert clients.stdout is not None
+                    out["clients"] = clients.stdout.readline().strip()
                 time.sleep(args.warmup)
                 cpu0, wall0 = _bg._proc_cpu_s(gateway.pid), time.monotonic()
                 recording.set()
@@ -170,39 +218,87 @@ def _run(args: argparse.Namespace, viz: bool) -> dict[str, Any]:
                     100 * (_bg._proc_cpu_s(gateway.pid) - cpu0) / (time.monotonic() - wall0)
                 )
                 if clients is not None:
-                    clients.stop()
-                    out["live_events"], out["fox"] = clients.live_events, clients.fox_messages
+                    counts, _ = clients.communicate(timeout=30)
+                    got = json.loads(counts.strip().splitlines()[-1])
+                    out["live_events"], out["fox"] = got["live_events"], got["fox"]
         finally:
-            for proc in (gateway, sim):
+            for proc in (p for p in (clients, gateway, sim) if p is not None):
+                if proc is clients:
+                    if proc.poll() is None:
+                        proc.kill()
+                        proc.wait()
+                    continue
                 proc.send_signal(signal.SIGINT if proc is sim else signal.SIGTERM)
                 try:
                     proc.wait(timeout=15)
                 except subprocess.TimeoutExpired:
                     proc.kill()
         out["mcap_bytes"] = mcap.stat().st_size if mcap.exists() else 0
-    lat = np.asarray(latencies) * 1e3
+    lat, host = np.asarray(latencies) * 1e3, np.asarray(host_latencies) * 1e3
     out["p50"], out["p99"] = (np.percentile(lat, q) if lat.size else float("nan") for q in (50, 99))
+    out["host_p99"] = np.percentile(host, 99) if host.size else float("nan")
     return out
 
 
+def _median(runs: list[dict[str, Any]], key: str) -> float:
+    return float(statistics.median(r[key] for r in runs))
+
+
+def _delta(pairs: list[tuple[dict[str, Any], dict[str, Any]]], key: str) -> float:
+    return float(statistics.median(on[key] - off[key] for off, on in pairs))
+
+
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["--clients"]:
+        return clients_main(int(argv[1]), int(argv[2]))
     parser = argparse.ArgumentParser(prog="stabplat bench viz", description=__doc__)
     parser.add_argument("--duration", type=float, default=30.0, help="measured seconds per run")
-    parser.add_argument("--warmup", type=float, default=8.0, help="seconds excluded at start")
+    parser.add_argument("--warmup", type=float, default=3.0, help="s after first attitude")
     parser.add_argument("--scenario", default="ship", help="simulator scenario")
+    parser.add_argument("--repeat", type=int, default=1, help="off/on pairs (alternating order)")
+    parser.add_argument("--on", default=",".join(VIEWERS), help="what is on: mcap,foxglove,live")
+    parser.add_argument("--each", action="store_true", help="also one run of each alone")
     args = parser.parse_args(argv)
-    off = _run(args, viz=False)
-    on = _run(args, viz=True)
+    on = frozenset(args.on.split(","))
+    if not on or on - set(VIEWERS):
+        parser.error(f"--on takes some of {','.join(VIEWERS)}")
+    pairs: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    alone: dict[str, list[dict[str, Any]]] = {name: [] for name in VIEWERS}
+    for i in range(args.repeat):
+        if i % 2:
+            run_on = _run(args, on)
+            run_off = _run(args, frozenset())
+        else:
+            run_off = _run(args, frozenset())
+            run_on = _run(args, on)
+        pairs.append((run_off, run_on))
+        if args.each:
+            for name in VIEWERS:
+                alone[name].append({**_run(args, frozenset({name})), "off": run_off})
+    offs, ons = [p[0] for p in pairs], [p[1] for p in pairs]
     print(
-        f"viz.latency p99_ms_off={off['p99']:.3f} p99_ms_on={on['p99']:.3f} "
-        f"delta_ms={on['p99'] - off['p99']:.3f}"
+        f"viz.latency p99_ms_off={_median(offs, 'p99'):.3f} p99_ms_on={_median(ons, 'p99'):.3f} "
+        f"delta_ms={_delta(pairs, 'p99'):.3f}"
     )
-    print(f"viz.latency p50_ms_off={off['p50']:.3f} p50_ms_on={on['p50']:.3f}")
-    print(f"viz.cpu percent_off={off['cpu']:.1f} percent_on={on['cpu']:.1f}")
     print(
-        f"viz.clients live_events={on.get('live_events', 0)} "
-        f"foxglove_messages={on.get('fox', 0)} mcap_bytes={on['mcap_bytes']}"
+        f"viz.latency_in_gateway p99_ms_off={_median(offs, 'host_p99'):.3f} "
+        f"p99_ms_on={_median(ons, 'host_p99'):.3f} delta_ms={_delta(pairs, 'host_p99'):.3f}"
     )
+    print(f"viz.latency p50_ms_off={_median(offs, 'p50'):.3f} p50_ms_on={_median(ons, 'p50'):.3f}")
+    print(f"viz.cpu percent_off={_median(offs, 'cpu'):.1f} percent_on={_median(ons, 'cpu'):.1f}")
+    last = ons[-1]
+    print(
+        f"viz.clients live_events={last.get('live_events', 0)} "
+        f"foxglove_messages={last.get('fox', 0)} mcap_bytes={last['mcap_bytes']}"
+    )
+    for name, runs in alone.items():
+        if runs:
+            each = [(r["off"], r) for r in runs]
+            print(
+                f"viz.each on={name} p99_delta_ms={_delta(each, 'p99'):.3f} "
+                f"in_gateway_delta_ms={_delta(each, 'host_p99'):.3f} "
+                f"cpu_delta_percent={_delta(each, 'cpu'):.1f}"
+            )
     return 0
 
 
