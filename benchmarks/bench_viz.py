@@ -1,15 +1,19 @@
 """What the live page, Foxglove and MCAP cost the gateway: imu latency with them off and on.
 
-Runs of the same set-up as ``stabplat bench gateway`` (the simulated board on a pty, the
-gateway reading it, a Zenoh subscriber timing ``stabplat/bench/imu``): plain, and with
-``--record-mcap`` and ``--foxglove`` on, a client streaming ``GET /live`` (the page's stream)
-and a Foxglove WebSocket client subscribed to ``/attitude``. The two clients run in a process of
-their own, as a browser and the Foxglove app do, so their work does not count against the
-subscriber that times the gateway; each run is measured from the first attitude on (and, with
-the viewers on, once both clients receive), after ``--warmup`` more seconds. Latency as in
-bench_gateway: the newest sample's host time to the subscriber's callback, and the gateway's
-share (serial read to callback). ``--repeat N`` runs off and on N times, alternating which goes
-first; figures are medians over the runs, ``delta_ms`` the median of the paired differences.
+The set-up of ``stabplat bench gateway`` (a simulated board on a pty, the gateway reading it,
+a Zenoh subscriber timing ``stabplat/bench/imu``), twice at once, on two boards: one gateway
+plain, one with ``--record-mcap`` and ``--foxglove`` on, a client streaming ``GET /live`` (the
+page's stream) and a Foxglove WebSocket client subscribed to ``/attitude``. Both are timed
+over the same seconds, so the load other programs put on the machine falls on both alike
+(run one after the other, two runs on a shared machine differed by more than the effect);
+the price is that the viewers' own CPU also slows the plain gateway a little, which makes the
+difference, if anything, smaller than it is. The two clients run in a process of their own,
+as a browser and the Foxglove app do, so their work does not count against the subscribers
+that time the gateways; timing starts ``--warmup`` seconds after both gateways have an
+attitude and the clients receive. Latency as in bench_gateway: the newest sample's host time
+to the subscriber's callback, and the gateway's share (serial read to callback).
+``--repeat N`` makes N such runs (which gateway starts first alternates); figures are medians
+over the runs, ``delta_ms`` the median of the runs' differences (on minus off).
 Printed:
 
     viz.latency p99_ms_off=N p99_ms_on=M delta_ms=D
@@ -20,14 +24,15 @@ Printed:
 
 The target: ``delta_ms`` (p99 on minus off) within 1 ms. ``--on mcap,foxglove,live`` chooses
 what is on (default all three); ``--each`` adds one run of each alone per repeat and prints
-``viz.each on=NAME p99_delta_ms=D in_gateway_delta_ms=D cpu_delta_percent=C`` for each.
-``--duration S`` (default 30) per run.
+``viz.each on=NAME p99_delta_ms=D in_gateway_delta_ms=D cpu_delta_percent=C`` for each (each
+alone beside a plain gateway). ``--duration S`` (default 30) per run.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import importlib.util
 import json
 import signal
@@ -146,98 +151,130 @@ def clients_main(http_port: int, fox_port: int) -> int:
     return 0
 
 
-def _run(args: argparse.Namespace, on: frozenset[str]) -> dict[str, Any]:
-    import zenoh
+class _Side:
+    """One gateway of a run: its simulated board, its process, its clients, its latencies."""
 
-    from gateway.imu_codec import decode_imu
-
-    http_port, zenoh_port, fox_port = _bg._free_port(), _bg._free_port(), _bg._free_port()
-    endpoint = f"tcp/127.0.0.1:{zenoh_port}"
-    latencies: list[float] = []
-    host_latencies: list[float] = []
-    recording = threading.Event()
-    lock = threading.Lock()
-
-    def on_imu(sample: zenoh.Sample) -> None:
-        received = time.time()
-        if recording.is_set():
-            batch = decode_imu(sample.payload.to_bytes())
-            with lock:
-                latencies.append(received - float(batch.t_host[-1]))
-                host_latencies.append(received - batch.t_read_host)
-
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "gateway.cli", "sim", "--pty", "--scenario", args.scenario,
-         "--seed", "1", "--rate", "5000", "--batch", "10"],
-        cwd=ROOT, stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    assert sim.stdout is not None
-    pty_path = sim.stdout.readline().strip()
-    out: dict[str, Any] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        (Path(tmp) / "bench.toml").touch()  # an explicit --config must exist
-        mcap = Path(tmp) / "bench.mcap"
+    def __init__(self, args: argparse.Namespace, on: frozenset[str], tmp: Path, n: int) -> None:
+        self.on = on
+        self.http_port, zenoh_port, fox_port = (_bg._free_port() for _ in range(3))
+        self.endpoint = f"tcp/127.0.0.1:{zenoh_port}"
+        self.latencies: list[float] = []
+        self.host_latencies: list[float] = []
+        self.mcap = tmp / f"bench{n}.mcap"
+        self.sim = subprocess.Popen(
+            [sys.executable, "-m", "gateway.cli", "sim", "--pty", "--scenario", args.scenario,
+             "--seed", "1", "--rate", "5000", "--batch", "10"],
+            cwd=ROOT, stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert self.sim.stdout is not None
+        pty_path = self.sim.stdout.readline().strip()
+        config_file = tmp / "bench.toml"
+        config_file.touch()  # an explicit --config must exist
         cmd = [
             sys.executable, "-m", "gateway.cli", "run", "--port", pty_path,
-            "--device", "bench", "--http", f"127.0.0.1:{http_port}",
-            "--zenoh-listen", endpoint, "--config", str(Path(tmp) / "bench.toml"),
+            "--device", "bench", "--http", f"127.0.0.1:{self.http_port}",
+            "--zenoh-listen", self.endpoint, "--config", str(config_file),
             "--log-level", "WARNING",
         ]  # fmt: skip
         if "mcap" in on:
-            cmd += ["--record-mcap", str(mcap)]
+            cmd += ["--record-mcap", str(self.mcap)]
         if "foxglove" in on:
             cmd += ["--foxglove", f"127.0.0.1:{fox_port}"]
-        gateway = subprocess.Popen(cmd, cwd=ROOT)
-        clients: subprocess.Popen[str] | None = None
+        self.gateway = subprocess.Popen(cmd, cwd=ROOT)
+        self.clients: subprocess.Popen[str] | None = None
         if on & {"foxglove", "live"}:
-            clients = subprocess.Popen(
+            self.clients = subprocess.Popen(
                 [sys.executable, str(Path(__file__).resolve()), "--clients",
-                 str(http_port if "live" in on else 0), str(fox_port if "foxglove" in on else 0)],
+                 str(self.http_port if "live" in on else 0),
+                 str(fox_port if "foxglove" in on else 0)],
                 cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
             )  # fmt: skip
-        config = zenoh.Config()
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        config.insert_json5("connect/timeout_ms", "-1")
-        config.insert_json5("scouting/multicast/enabled", "false")
-        try:
-            with (
-                zenoh.open(config) as session,
-                session.declare_subscriber("stabplat/bench/imu", on_imu),
-            ):
-                _bg._wait_attitude(http_port, 300.0)  # the gateway starts in the background
-                if clients is not None:
-                    assert clients.stdout is not None
-                    out["clients"] = clients.stdout.readline().strip()
-                time.sleep(args.warmup)
-                cpu0, wall0 = _bg._proc_cpu_s(gateway.pid), time.monotonic()
-                recording.set()
-                time.sleep(args.duration)
-                recording.clear()
-                out["cpu"] = (
-                    100 * (_bg._proc_cpu_s(gateway.pid) - cpu0) / (time.monotonic() - wall0)
-                )
-                if clients is not None:
-                    counts, _ = clients.communicate(timeout=30)
-                    got = json.loads(counts.strip().splitlines()[-1])
-                    out["live_events"], out["fox"] = got["live_events"], got["fox"]
-        finally:
-            for proc in (p for p in (clients, gateway, sim) if p is not None):
-                if proc is clients:
-                    if proc.poll() is None:
-                        proc.kill()
-                        proc.wait()
-                    continue
-                proc.send_signal(signal.SIGINT if proc is sim else signal.SIGTERM)
-                try:
-                    proc.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-        out["mcap_bytes"] = mcap.stat().st_size if mcap.exists() else 0
-    lat, host = np.asarray(latencies) * 1e3, np.asarray(host_latencies) * 1e3
-    out["p50"], out["p99"] = (np.percentile(lat, q) if lat.size else float("nan") for q in (50, 99))
-    out["host_p99"] = np.percentile(host, 99) if host.size else float("nan")
-    return out
+        self.out: dict[str, Any] = {}
+        self._cpu0 = 0.0
+
+    def on_imu(self, received: float, payload: bytes) -> None:
+        from gateway.imu_codec import decode_imu
+
+        batch = decode_imu(payload)
+        self.latencies.append(received - float(batch.t_host[-1]))
+        self.host_latencies.append(received - batch.t_read_host)
+
+    def wait_ready(self) -> None:
+        _bg._wait_attitude(self.http_port, 300.0)  # the gateway starts in the background
+        if self.clients is not None:
+            assert self.clients.stdout is not None
+            said = self.clients.stdout.readline().strip()
+            if said != "ready":
+                print(f"viz.warning clients {said or 'gone'} ({sorted(self.on)})", file=sys.stderr)
+
+    def begin(self) -> None:
+        self._cpu0 = _bg._proc_cpu_s(self.gateway.pid)
+
+    def end(self, span_s: float) -> None:
+        self.out["cpu"] = 100 * (_bg._proc_cpu_s(self.gateway.pid) - self._cpu0) / span_s
+        if self.clients is not None:
+            counts, _ = self.clients.communicate(timeout=30)
+            got = json.loads(counts.strip().splitlines()[-1])
+            self.out["live_events"], self.out["fox"] = got["live_events"], got["fox"]
+
+    def close(self) -> None:
+        if self.clients is not None and self.clients.poll() is None:
+            self.clients.kill()
+            self.clients.wait()
+        for proc in (self.gateway, self.sim):
+            proc.send_signal(signal.SIGINT if proc is self.sim else signal.SIGTERM)
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        self.out["mcap_bytes"] = self.mcap.stat().st_size if self.mcap.exists() else 0
+        lat, host = np.asarray(self.latencies) * 1e3, np.asarray(self.host_latencies) * 1e3
+        nan = float("nan")
+        self.out["p50"], self.out["p99"] = (
+            np.percentile(lat, q) if lat.size else nan for q in (50, 99)
+        )
+        self.out["host_p99"] = np.percentile(host, 99) if host.size else nan
+
+
+def _run(args: argparse.Namespace, configs: list[frozenset[str]]) -> list[dict[str, Any]]:
+    """One gateway per entry of ``configs``, all at once, measured over the same seconds."""
+    import zenoh
+
+    recording = threading.Event()
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        sides: list[_Side] = []
+        for n, on in enumerate(configs):
+            folder = Path(tmp) / str(n)
+            folder.mkdir()
+            sides.append(_Side(args, on, folder, n))
+            stack.callback(sides[-1].close)
+        for side in sides:
+            config = zenoh.Config()
+            config.insert_json5("mode", '"client"')
+            config.insert_json5("connect/endpoints", json.dumps([side.endpoint]))
+            config.insert_json5("connect/timeout_ms", "-1")
+            config.insert_json5("scouting/multicast/enabled", "false")
+            session = stack.enter_context(zenoh.open(config))
+
+            def on_imu(sample: zenoh.Sample, side: _Side = side) -> None:
+                received = time.time()
+                if recording.is_set():
+                    side.on_imu(received, sample.payload.to_bytes())
+
+            stack.enter_context(session.declare_subscriber("stabplat/bench/imu", on_imu))
+        for side in sides:
+            side.wait_ready()
+        time.sleep(args.warmup)
+        wall0 = time.monotonic()
+        for side in sides:
+            side.begin()
+        recording.set()
+        time.sleep(args.duration)
+        recording.clear()
+        span = time.monotonic() - wall0
+        for side in sides:
+            side.end(span)
+    return [side.out for side in sides]
 
 
 def _median(runs: list[dict[str, Any]], key: str) -> float:
@@ -263,18 +300,21 @@ def main(argv: list[str]) -> int:
     if not on or on - set(VIEWERS):
         parser.error(f"--on takes some of {','.join(VIEWERS)}")
     pairs: list[tuple[dict[str, Any], dict[str, Any]]] = []
-    alone: dict[str, list[dict[str, Any]]] = {name: [] for name in VIEWERS}
-    for i in range(args.repeat):
-        if i % 2:
-            run_on = _run(args, on)
-            run_off = _run(args, frozenset())
+    alone: dict[str, list[tuple[dict[str, Any], dict[str, Any]]]] = {n: [] for n in VIEWERS}
+    off = frozenset[str]()
+
+    def pair(viewers: frozenset[str], i: int) -> tuple[dict[str, Any], dict[str, Any]]:
+        if i % 2:  # which one starts first alternates
+            run_on, run_off = _run(args, [viewers, off])
         else:
-            run_off = _run(args, frozenset())
-            run_on = _run(args, on)
-        pairs.append((run_off, run_on))
+            run_off, run_on = _run(args, [off, viewers])
+        return run_off, run_on
+
+    for i in range(args.repeat):
+        pairs.append(pair(on, i))
         if args.each:
             for name in VIEWERS:
-                alone[name].append({**_run(args, frozenset({name})), "off": run_off})
+                alone[name].append(pair(frozenset({name}), i))
     offs, ons = [p[0] for p in pairs], [p[1] for p in pairs]
     print(
         f"viz.latency p99_ms_off={_median(offs, 'p99'):.3f} p99_ms_on={_median(ons, 'p99'):.3f} "
@@ -291,9 +331,8 @@ def main(argv: list[str]) -> int:
         f"viz.clients live_events={last.get('live_events', 0)} "
         f"foxglove_messages={last.get('fox', 0)} mcap_bytes={last['mcap_bytes']}"
     )
-    for name, runs in alone.items():
-        if runs:
-            each = [(r["off"], r) for r in runs]
+    for name, each in alone.items():
+        if each:
             print(
                 f"viz.each on={name} p99_delta_ms={_delta(each, 'p99'):.3f} "
                 f"in_gateway_delta_ms={_delta(each, 'host_p99'):.3f} "

@@ -82,6 +82,7 @@ class FoxgloveSink(ThreadedSink):
         self._next_drift = 0.0
         self._next_health = 0
         self.logged = 0
+        self.messages: dict[str, int] = {}  # per topic
 
     @property
     def port(self) -> int:
@@ -151,6 +152,7 @@ class FoxgloveSink(ThreadedSink):
     def _log(self, topic: str, msg: Any, t_ns: int) -> None:
         self._channels[topic].log(msg, log_time=t_ns)
         self.logged += 1
+        self.messages[topic] = self.messages.get(topic, 0) + 1
 
     def handle(self, item: Item) -> None:
         gw, t_ns, batch = self.gateway, self.log_time(item.t_ns), item.batch

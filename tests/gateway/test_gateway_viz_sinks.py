@@ -27,10 +27,12 @@ from mcap.reader import make_reader
 from gateway.cli import build_parser, main
 from gateway.export import SENSOR_COLUMNS
 from gateway.foxglove_server import SUBPROTOCOL
-from gateway.mcap_sink import TOPICS
+from gateway.mcap_sink import TOPICS, imu_json, wire_json
+from gateway.pipeline import Batch
 from gateway.recording import CHUNK_RX, RecordingReader
 from gateway.run_cli import _viz_sinks
 from gateway.service import Gateway
+from gateway.timesync import ClockEstimate
 
 RUN_S = 3.0
 
@@ -67,6 +69,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
         asyncio.run(_foxglove_client(r, gw))
         time.sleep(max(0.0, RUN_S - 1.0))
     r.counters = {s.name: s.counters() for s in sinks}  # type: ignore[attr-defined]
+    r.fox_messages = next(dict(s.messages) for s in sinks if s.name == "foxglove")  # type: ignore[attr-defined]
     yield r
 
 
@@ -184,6 +187,42 @@ def test_foxglove_client_receives_attitude(run: Run) -> None:
     times = [f["t_ns"] for f in run.frames]
     assert times == sorted(times)
     assert abs(times[-1] / 1e9 - time.time()) < 60
+
+
+def test_foxglove_builds_only_what_a_client_subscribes_to(run: Run) -> None:
+    logged = run.fox_messages  # type: ignore[attr-defined]
+    assert logged.get("/attitude", 0) >= 10  # the client's subscription
+    assert set(logged) == {"/attitude"}, logged  # /tf, /gimbal, ... had no subscriber
+
+
+def test_mcap_json_is_the_batch_as_stdlib_json_writes_it() -> None:
+    rng = np.random.default_rng(3)
+    n = 10
+    wide = rng.normal(size=(n, 8))
+    batch = Batch(
+        t_board_s=123.456 + np.arange(n) / 5000.0,
+        gyro=wide[:, 1:4],  # a strided view, as a slice of a wider array would be
+        acc=9.81 + rng.normal(size=(n, 6)),
+        gimbal=rng.uniform(-np.pi, np.pi, size=(n, 3)),
+        motor=np.zeros((n, 3)),
+        status=np.zeros(n, dtype=np.uint16),
+        estimate=None,
+        clock=ClockEstimate(offset_s=0.0, drift_ppm=0.0, bins=0),
+        arrival_mono=1.0,
+        index=4242,
+    )
+    expected = {
+        "index": 4242,
+        "t_board_s": batch.t_board_s.tolist(),
+        "gyro_radps": batch.gyro.tolist(),
+        "acc_mps2": batch.acc.tolist(),
+        "gimbal_rad": batch.gimbal.tolist(),
+    }
+    assert json.loads(imu_json(batch)) == expected  # every float64 exactly
+    data = bytes(range(256))
+    wire = json.loads(wire_json(1_700_000_000_123_456_789, data))
+    assert base64.b64decode(wire["data"]) == data
+    assert wire["t_host"] == 1_700_000_000_123_456_789 / 1e9
 
 
 def test_export_refuses_what_is_not_a_recording(
