@@ -141,7 +141,7 @@ def clients_main(http_port: int, fox_port: int) -> int:
     """The clients' process: ``ready`` once both receive, the counts as JSON at stdin's end."""
     clients = _Clients(http_port, fox_port)
     clients.start()
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 300  # as long as the bench waits for the gateway
     while not clients.receiving() and time.monotonic() < deadline:
         time.sleep(0.1)
     print("ready" if clients.receiving() else "not receiving", flush=True)

@@ -14,28 +14,36 @@ topic          message                                                          
 =============  =================================================================  ==========
 
 Log time is the host's Unix time of the read (for an export, the recorded time of the read),
-kept non-decreasing. Everything is written on the sink's thread (gateway.sink), never on the
-reader thread. The JSON of ``/imu`` and ``/wire`` is made by ``orjson`` straight from the
-batch's arrays (one C call per message, no Python float per sample: the stdlib's ``json`` took
-1.5 ms a batch, and held the interpreter lock all along); the views' models are pydantic's
-JSON.
+kept non-decreasing. Nothing runs on the reader thread: the sink's thread (gateway.sink) makes
+each message's JSON, ``orjson`` straight from the batch's arrays for ``/imu`` and ``/wire``
+(one C call a message, no Python float per sample: the stdlib's ``json`` took 1.5 ms a batch
+and held the interpreter lock all along), pydantic's for the views, and hands each wake-up's
+messages in one pipe write to the writer's own process (gateway/mcap_writer.py), which does
+the MCAP records, chunks, zstd and the file off the gateway's interpreter.
 """
 
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
+import logging
 import os
+import subprocess
+import sys
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
 from gateway import models as m
+from gateway.mcap_writer import HEADER, MESSAGE
 from gateway.pipeline import Batch
 from gateway.sink import Item, ThreadedSink
 
 __all__ = ["McapSink", "TOPICS", "require_mcap", "imu_json", "wire_json"]
+
+log = logging.getLogger(__name__)
 
 SERVO_PERIOD_NS = 20_000_000  # 50 Hz
 HEALTH_PERIOD_NS = 1_000_000_000
@@ -127,55 +135,72 @@ class McapSink(ThreadedSink):
         super().__init__(**kwargs)
         self.path = Path(path)
         self.gateway = gateway
-        self._writer_mod = require_mcap()
-        self._fh: IO[bytes] | None = None
-        self._writer: Any = None
-        self._channels: dict[str, int] = {}
+        require_mcap()
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._pending: list[bytes] = []
+        self._index = {topic: i for i, topic in enumerate(TOPICS)}
         self.messages: dict[str, int] = dict.fromkeys(TOPICS, 0)
+        self.writer_errors = 0
         self._next_servo = 0
         self._next_health = 0
 
     def __enter__(self) -> McapSink:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = self.path.open("wb")
-        writer = self._writer_mod.Writer(self._fh)
-        writer.start(profile="", library="stabplat")
-        for topic, schema in TOPICS.items():
-            schema_id = writer.register_schema(
-                name=_SCHEMA_NAMES[topic],
-                encoding="jsonschema",
-                data=json.dumps(schema).encode(),
-            )
-            self._channels[topic] = writer.register_channel(
-                topic=topic,
-                message_encoding="json",
-                schema_id=schema_id,
-                metadata={"device": str(getattr(self.gateway, "device", ""))},
-            )
-        self._writer = writer
+        header = {
+            "library": "stabplat",
+            "metadata": {"device": str(getattr(self.gateway, "device", ""))},
+            "channels": [
+                {"topic": topic, "schema_name": _SCHEMA_NAMES[topic], "schema": json.dumps(schema)}
+                for topic, schema in TOPICS.items()
+            ],
+        }
+        self._proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("mcap_writer.py")), str(self.path)],
+            stdin=subprocess.PIPE,
+            start_new_session=True,  # a Ctrl-C for the gateway must not cut the file short
+        )
+        body = json.dumps(header).encode()
+        self._pending.append(HEADER.pack(len(body)) + body)
+        self.flush()
         self.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
-        if self._writer is not None:
-            self._writer.finish()
-            self._writer = None
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        assert proc.stdin is not None
+        with contextlib.suppress(OSError):
+            proc.stdin.close()  # the end of input: the writer finishes the file
+        try:
+            code = proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            code = proc.wait()
+        if code != 0:
+            self.writer_errors += 1
+            log.error("the MCAP writer for %s exited with %s", self.path, code)
 
     def _write(self, topic: str, t_ns: int, payload: str | bytes) -> None:
         data = payload.encode() if isinstance(payload, str) else payload
-        t = self.log_time(t_ns)
-        self._writer.add_message(
-            channel_id=self._channels[topic],
-            log_time=t,
-            publish_time=t,
-            data=data,
-            sequence=self.messages[topic],
-        )
+        self._pending.append(MESSAGE.pack(self._index[topic], self.log_time(t_ns), len(data)))
+        self._pending.append(data)
         self.messages[topic] += 1
+
+    def flush(self) -> None:
+        """Hand what this wake-up encoded to the writer's process: one write."""
+        if not self._pending or self._proc is None:
+            return
+        data, self._pending = b"".join(self._pending), []
+        assert self._proc.stdin is not None
+        try:
+            self._proc.stdin.write(data)
+            self._proc.stdin.flush()
+        except OSError:  # the writer died: count it, keep the gateway running
+            self.writer_errors += 1
+            if self.writer_errors <= 3:
+                log.exception("the MCAP writer for %s is gone", self.path)
 
     def handle(self, item: Item) -> None:
         gw, t_ns = self.gateway, item.t_ns
@@ -198,4 +223,8 @@ class McapSink(ThreadedSink):
             self._write("/health", t_ns, gw.health().model_dump_json())
 
     def counters(self) -> dict[str, int]:
-        return {**super().counters(), "messages": sum(self.messages.values())}
+        return {
+            **super().counters(),
+            "messages": sum(self.messages.values()),
+            "writer_errors": self.writer_errors,
+        }

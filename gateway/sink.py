@@ -110,6 +110,10 @@ class ThreadedSink(ABC):
     def handle(self, item: Item) -> None:
         """Write one item (on the sink's own thread); each sink says what writing is."""
 
+    def flush(self) -> None:
+        """After each wake-up's items (on the sink's thread): hand on what they made."""
+        return None  # most sinks write as they handle
+
     def log_time(self, t_ns: int) -> int:
         """``t_ns``, never before the last one handed out (messages stay in time order)."""
         self._last_ns = max(self._last_ns, t_ns)
@@ -123,6 +127,11 @@ class ThreadedSink(ABC):
                 self._ready.wait()
                 self._ready.clear()
             self._drain()
+            try:
+                self.flush()
+            except Exception:  # as for an item: the sink goes on
+                self.errors += 1
+                log.exception("%s failed to flush", self.name)
             if self._stopping.is_set() and not self._items:
                 return
 
