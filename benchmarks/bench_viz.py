@@ -19,7 +19,7 @@ Printed:
     viz.latency p99_ms_off=N p99_ms_on=M delta_ms=D
     viz.latency_in_gateway p99_ms_off=N p99_ms_on=M delta_ms=D
     viz.latency p50_ms_off=N p50_ms_on=M
-    viz.cpu percent_off=N percent_on=M
+    viz.cpu percent_off=N percent_on=M   (the gateway and its children: the MCAP writer)
     viz.clients live_events=N foxglove_messages=N mcap_bytes=N
 
 The target: ``delta_ms`` (p99 on minus off) within 1 ms. ``--on mcap,foxglove,live`` chooses
@@ -207,11 +207,22 @@ class _Side:
             if said != "ready":
                 print(f"viz.warning clients {said or 'gone'} ({sorted(self.on)})", file=sys.stderr)
 
+    def _cpu_s(self) -> float:
+        """The gateway's CPU and its children's (the MCAP writer runs in one)."""
+        pid = self.gateway.pid
+        total = _bg._proc_cpu_s(pid)
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            with contextlib.suppress(OSError):
+                for child in (task / "children").read_text().split():
+                    with contextlib.suppress(OSError):
+                        total += _bg._proc_cpu_s(int(child))
+        return total
+
     def begin(self) -> None:
-        self._cpu0 = _bg._proc_cpu_s(self.gateway.pid)
+        self._cpu0 = self._cpu_s()
 
     def end(self, span_s: float) -> None:
-        self.out["cpu"] = 100 * (_bg._proc_cpu_s(self.gateway.pid) - self._cpu0) / span_s
+        self.out["cpu"] = 100 * (self._cpu_s() - self._cpu0) / span_s
         if self.clients is not None:
             counts, _ = self.clients.communicate(timeout=30)
             got = json.loads(counts.strip().splitlines()[-1])
