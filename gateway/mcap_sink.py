@@ -16,10 +16,11 @@ topic          message                                                          
 Log time is the host's Unix time of the read (for an export, the recorded time of the read),
 kept non-decreasing. Nothing runs on the reader thread: the sink's thread (gateway.sink) makes
 each message's JSON, ``orjson`` straight from the batch's arrays for ``/imu`` and ``/wire``
-(one C call a message, no Python float per sample: the stdlib's ``json`` took 1.5 ms a batch
-and held the interpreter lock all along), pydantic's for the views, and hands each wake-up's
-messages in one pipe write to the writer's own process (gateway/mcap_writer.py), which does
-the MCAP records, chunks, zstd and the file off the gateway's interpreter.
+(one C call a message, no Python float per sample: the stdlib's ``json`` took 1.5 ms for a
+10-sample batch and held the interpreter lock all along), pydantic's for the views, and hands
+each wake-up's messages in one pipe write to the writer's own process
+(gateway/mcap_writer.py), which does the MCAP records, chunks, zstd and the file off the
+gateway's interpreter.
 """
 
 from __future__ import annotations
