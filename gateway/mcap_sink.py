@@ -156,7 +156,8 @@ class McapSink(ThreadedSink):
             ],
         }
         self._proc = subprocess.Popen(
-            [sys.executable, str(Path(__file__).with_name("mcap_writer.py")), str(self.path)],
+            # -P: not the script's folder first on sys.path (gateway/events.py is no `events`)
+            [sys.executable, "-P", str(Path(__file__).with_name("mcap_writer.py")), str(self.path)],
             stdin=subprocess.PIPE,
             start_new_session=True,  # a Ctrl-C for the gateway must not cut the file short
         )

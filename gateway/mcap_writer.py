@@ -1,4 +1,4 @@
-"""The MCAP writer's own process: ``python gateway/mcap_writer.py OUT.mcap``, fed on stdin.
+"""The MCAP writer's own process: ``python -P gateway/mcap_writer.py OUT.mcap``, fed on stdin.
 
 ``gateway.mcap_sink.McapSink`` starts it and sends it the messages it has encoded; this
 process does what is left: the ``mcap`` writer's records, chunking, zstd, CRCs and the file.

@@ -71,13 +71,16 @@ def test_bad_input_leaves_a_readable_file_of_what_came_before(
 def test_the_process_ignores_ctrl_c_and_finishes_at_end_of_input(tmp_path: Path) -> None:
     path = tmp_path / "out.mcap"
     proc = subprocess.Popen(
-        [sys.executable, mcap_writer.__file__, str(path)], stdin=subprocess.PIPE
+        [sys.executable, "-P", mcap_writer.__file__, str(path)], stdin=subprocess.PIPE
     )
     assert proc.stdin is not None
     data = _feed([(0, 10, b"{}"), (1, 11, b"[]")])
     proc.stdin.write(data[:-3])
     proc.stdin.flush()
-    time.sleep(0.5)  # started, and waiting for the rest
+    deadline = time.monotonic() + 30
+    while not path.exists():  # it opens the file once it ignores SIGINT
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     proc.stdin.write(data[-3:])
     proc.stdin.close()
