@@ -38,7 +38,13 @@ def _feed(messages: list[tuple[int, int, bytes]], tail: bytes = b"") -> bytes:
 def _read(data: bytes) -> list[tuple[str, str, int, int, bytes]]:
     reader = make_reader(io.BytesIO(data))
     return [
-        (channel.topic, schema.name, message.log_time, message.sequence, message.data)
+        (
+            channel.topic,
+            schema.name if schema else "",
+            message.log_time,
+            message.sequence,
+            message.data,
+        )
         for schema, channel, message in reader.iter_messages(log_time_order=False)
     ]
 
