@@ -18,7 +18,7 @@ from .integration import integrate_blocks, integrate_per_sample
 from .sixacc import pair_average, pair_difference, squared_rates
 from .tilt import static_tilt, tilt_quaternion
 
-# the filters pull in filterpy (and scipy): loaded on first use, so that `stabplat --help` and
+# the filters pull in numba's kernels: loaded on first use, so that `stabplat --help` and
 # the simulator's import of estimator.quaternion stay fast
 _LAZY = {
     "DEFAULT_METHOD": ".api",

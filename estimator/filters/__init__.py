@@ -6,7 +6,7 @@
   the six accelerometers are the prediction, the gyro rates the measurement, and a 6-state
   Kalman filter on their difference ``Z = ω' − ω`` (rate increments p, q, r and angle increments
   φ, θ, ψ) corrects the gyro rates before integration.
-- ``stabplat``: an error-state Kalman filter (filterpy) with attitude error (ENU), gyro drift
+- ``stabplat``: an error-state Kalman filter with attitude error (ENU), gyro drift
   (random constant + first-order Gauss-Markov), accelerometer bias and scale/misalignment, gyro
   scale/misalignment, and pair-term bias, scale and specific-force leakage states, whose
   attitude dynamics are eq. 6 (Earth-rate coupling at the configured latitude); the sensors'

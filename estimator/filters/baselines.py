@@ -9,7 +9,6 @@ from dataclasses import fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
 from .. import quaternion as quat
@@ -119,6 +118,10 @@ class PaperEstimator(_AlignedEstimator):
 
     def _reset_filter(self) -> None:
         super()._reset_filter()
+        # imported here: filterpy.kalman imports scipy.stats (seconds of cold start), which
+        # only the paper scheme needs (docs/decisions.md)
+        from filterpy.kalman import KalmanFilter
+
         self.kf = KalmanFilter(dim_x=6, dim_z=3)
         self.kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
         self.kf.P = np.diag([self.model.gyro_bias_sigma**2] * 3 + [1e-8] * 3)

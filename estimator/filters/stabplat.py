@@ -8,7 +8,6 @@ from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
 from .. import quaternion as quat
@@ -45,6 +44,15 @@ FloatArray = NDArray[np.float64]
 _Measurement = tuple[FloatArray, FloatArray, list[float]]
 
 
+@dataclass(slots=True)
+class _ErrorState:
+    """The error state ``x (NX,)`` (zero between steps: fed back after every update) and its
+    covariance ``P (NX, NX)``, by the names filterpy uses."""
+
+    x: FloatArray
+    P: FloatArray  # noqa: N815 (the Kalman literature's name)
+
+
 @dataclass(frozen=True, slots=True)
 class _Block:
     """What the prediction of one block leaves for its measurements: ``dt`` s, ``n`` samples,
@@ -66,7 +74,8 @@ class _Block:
 
 
 class StabplatEstimator(Estimator):
-    """``stabplat``: the error-state Kalman filter of docs/estimator.md (filterpy underneath).
+    """``stabplat``: the error-state Kalman filter of docs/estimator.md (its own Kalman algebra,
+    :mod:`estimator.filters.kalman`; filterpy is not used here, docs/decisions.md).
 
     Parameters (all optional; one set for every rate and sensor): the :class:`SensorModel`
     fields, ``gravity_gate`` (innovation σ above which a gravity update is de-weighted),
@@ -107,7 +116,7 @@ class StabplatEstimator(Estimator):
 
     def _reset_filter(self) -> None:
         m = self.model
-        self.kf = KalmanFilter(dim_x=NX, dim_z=2)
+        self.kf = _ErrorState(np.zeros(NX), np.eye(NX))
         # without g-sensitivity states its value at 1 g is one more constant bias
         g_bias = math.sqrt(3.0) * m.gyro_g_sensitivity * self.gravity
         bias0 = m.gyro_bias_sigma if self.g_states else math.hypot(m.gyro_bias_sigma, g_bias)
@@ -271,8 +280,9 @@ class StabplatEstimator(Estimator):
             self._learn_from_alignment(six, int(blocks.count[b]), q_end)
             p[0, 0] = p[1, 1] = math.radians(10.0) ** 2
             _, hz, _ = gravity_measurement(f_plat, self._q, self.gravity)
-            self.kf.update(np.zeros((2, 1)), R=np.eye(2) * max(var, 1e-12), H=hz)
-            self.kf.x[:] = 0.0  # the nominal is already level: keep only the covariance
+            # the nominal is already level: keep only the covariance
+            _, self.kf.P = schmidt_update(np.zeros(NX), self.kf.P, np.zeros(2), hz,
+                                          np.eye(2) * max(var, 1e-12))
         self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
         self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
 
@@ -370,7 +380,7 @@ class StabplatEstimator(Estimator):
         w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
         f_g = f_plat - self._f_ref  # what the G states multiply
         phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_g)
-        # filterpy's predict without its dense products; the error state is zero between steps
+        # the covariance predict using Φ's structure; the error state is zero between steps
         # (fed back after every update), so Φ x stays zero
         self.kf.P = predict_covariance(self.kf.P, phi, qd)
         self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
@@ -486,7 +496,7 @@ class StabplatEstimator(Estimator):
         turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update(
-            self.kf.x.reshape(-1), self.kf.P, zz, hh, np.diag(r_diag), consider)
+            self.kf.x, self.kf.P, zz, hh, np.diag(r_diag), consider)
         return x
 
     def _inject(self, x: FloatArray, q_end: FloatArray, f_plat: FloatArray) -> None:

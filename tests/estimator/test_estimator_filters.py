@@ -325,3 +325,23 @@ def test_gravity_measurement_undoes_the_turn_inside_each_block() -> None:
     est = make_estimator("stabplat", rate_hz=hz, earth_rate=False, lag_compensation=False)
     tilt = np.degrees(tilt_angle(est.update(t, gyro, f).q, q))[t > 2.0]
     assert float(np.sqrt(np.mean(tilt**2))) < 0.01
+
+
+def test_importing_the_filters_loads_neither_filterpy_nor_scipy_stats() -> None:
+    """filterpy.kalman imports scipy.stats (seconds of cold start): only the paper scheme may
+    load it, when it builds its filter (docs/decisions.md)."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys, estimator.filters, estimator.api\n"
+        "from estimator import make_estimator\n"
+        "make_estimator('stabplat', rate_hz=100.0)\n"
+        "print(sorted(m for m in ('filterpy', 'scipy.stats') if m in sys.modules))\n"
+        "make_estimator('paper', rate_hz=100.0)\n"
+        "print('filterpy' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True, timeout=120).stdout.split("\n")
+    assert out[0] == "[]"
+    assert out[1] == "True"  # the probe would see it: the paper scheme does load it
