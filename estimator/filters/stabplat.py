@@ -102,6 +102,18 @@ class StabplatEstimator(Estimator):
         self.accel_corr_s = float(params.pop("accel_corr_s", 2.0))
         self.gravity_window_s = float(params.pop("gravity_window_s", 0.0))
         self.align_floor_deg = float(params.pop("align_floor_deg", 0.3))
+        # the gravity direction from the specific force low-passed in the (estimated) ENU
+        # frame over this time constant, s (0: each block's own mean; docs/estimator.md)
+        self.gravity_lowpass_s = float(params.pop("gravity_lowpass_s", 3.0))
+        # what of the linear acceleration survives that low-pass, for the reported σ: this
+        # fraction of the raw blocks' unexplained power, and the gyros' relative error
+        # (scale, misalignment) times the angle turned over the time constant
+        self.lp_residual_fraction = float(params.pop("lp_residual_fraction", 0.003))
+        self.lp_rotation_error = float(params.pop("lp_rotation_error", 0.001))
+        # how many time constants one low-passed direction counts for, as independent
+        # measurements go (1: one per τ, which left the ship's gyro drift uncorrected for
+        # too long: docs/estimator.md)
+        self.lp_correlation = float(params.pop("lp_correlation", 0.3))
         # g-sensitivity: estimated (True) or, by default, Schmidt consider states about the
         # specific force at the start, so σ carries the drift's change as the platform tilts
         # (docs/estimator.md)
@@ -156,6 +168,13 @@ class StabplatEstimator(Estimator):
         self._g_n = 0
         self._g_dt = 0.0
         self._g_excess = 0.0
+        # the two stages of the gravity low-pass (ENU vectors, and the 2 × NX Jacobians)
+        self._lp_f: list[FloatArray] = []
+        self._lp_h: list[FloatArray] = []
+        self._lp_w: list[float] = []
+        self._raw_var = 0.0
+        self._lp_innovation_var = 0.0
+        self._lp_resid2 = 0.0
         self._t_elapsed = 0.0
         self._f_sum = np.zeros(3)
         self._f_sq = 0.0
@@ -195,8 +214,7 @@ class StabplatEstimator(Estimator):
         if not self.g_states:
             self._f_ref = self._f_leak_ref.copy()
         self.kf.P[0, 0] = self.kf.P[1, 1] = tilt0**2
-        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
-        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+        self._report_sigma()
 
     def _gravity_update(
         self,
@@ -243,6 +261,88 @@ class StabplatEstimator(Estimator):
         self._g_excess = 0.0
         return z, hz, [sig2, sig2]
 
+    def _lowpass_gravity_update(
+        self,
+        r_mid: FloatArray,
+        f_plat: FloatArray,
+        six: bool,
+        p: FloatArray,
+        turn_rate: float,
+        f_ref: FloatArray,
+        n_window: int,
+        window: float,
+    ) -> tuple[float, _Measurement]:
+        """The gravity direction of the specific force low-passed in the estimated ENU frame,
+        from the window's mean ``f_ref (3,)`` (ENU) of ``n_window`` samples over ``window`` s;
+        returns the variance (rad², per horizontal axis) of what the estimate follows when it
+        is used, and the measurement.
+
+        Two first-order stages of ``gravity_lowpass_s / 2`` each: the linear acceleration of a
+        body whose velocity stays bounded averages out over seconds in an inertial frame (VQF's
+        idea), while in the platform frame it does not. The low-pass state is carried in the
+        estimated ENU frame, so it is rotated with every attitude correction (:meth:`_inject`):
+        what it holds is then the past specific force brought to now through the gyros. Its
+        residual (the low-passed linear acceleration) is correlated over the time constant,
+        so each block's update counts for ``window / (lp_correlation · τ)`` of one
+        independent measurement. A sustained acceleration (in the reference frame) survives
+        the low-pass and shows as ``|f_lp|`` above g; the innovation power beyond what P
+        explains sets a floor, and an outlier is de-weighted, as for the block measurement.
+        """
+        m = self.model
+        hz_block = gravity_jacobian(r_mid, f_plat, self.gravity)
+        tau = self.gravity_lowpass_s
+        if not self._lp_f:
+            self._lp_f = [f_ref.copy(), f_ref.copy()]
+            self._lp_h = [hz_block.copy(), hz_block.copy()]
+            self._lp_w = [turn_rate, turn_rate]
+        else:
+            a = 1.0 - math.exp(-2.0 * window / tau)
+            self._lp_f[0] += a * (f_ref - self._lp_f[0])
+            self._lp_f[1] += a * (self._lp_f[0] - self._lp_f[1])
+            self._lp_h[0] += a * (hz_block - self._lp_h[0])
+            self._lp_h[1] += a * (self._lp_h[0] - self._lp_h[1])
+            self._lp_w[0] += a * (turn_rate - self._lp_w[0])
+            self._lp_w[1] += a * (self._lp_w[0] - self._lp_w[1])
+        f_lp = self._lp_f[1]
+        hz = self._lp_h[1].copy()
+        fnorm = math.sqrt(float(f_lp @ f_lp))
+        z = f_lp[:2] / fnorm
+        a_sample = m.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
+        # white noise through the two stages: about window / (2 τ) of one block's variance
+        noise2 = a_sample**2 / max(n_window, 1) * min(window / tau, 1.0)
+        # a sustained inertial acceleration survives the low-pass and lifts |f_lp| above g
+        # (only above: a low-pass of vectors the gyros bring to now slightly misrotated is
+        # shorter than g, which is no acceleration; read as one it locked gravity out)
+        excess = max(fnorm - self._g_ref - 3.0 * math.sqrt(noise2), 0.0)
+        sustained = 2.0 * self.gravity * excess
+        # the raw block direction's unexplained power (τ = adapt_s): how hard the body moves
+        fb = math.sqrt(float(f_ref @ f_ref))
+        zb = f_ref[:2] / fb
+        hphb = hz_block @ p @ hz_block.T
+        raw_power = 0.5 * float(zb @ zb) - 0.5 * float(hphb[0, 0] + hphb[1, 1])
+        wr = min(window / self.adapt_s, 1.0)
+        self._raw_var += wr * (min(max(raw_power, 0.0), 0.25) - self._raw_var)
+        disturbance2 = max(m.acc_disturbance**2 + sustained,
+                           self._lp_innovation_var * self.gravity**2)
+        resid2 = (self.lp_residual_fraction * self._raw_var
+                  + (self.lp_rotation_error * self._lp_w[1] * tau) ** 2)
+        sig2 = (noise2 + disturbance2) / self.gravity**2
+        hph = hz @ p @ hz.T
+        s00, s01, s11 = hph[0, 0] + sig2, hph[0, 1], hph[1, 1] + sig2
+        z0, z1 = float(z[0]), float(z[1])
+        d2 = float((s11 * z0 * z0 - 2.0 * s01 * z0 * z1 + s00 * z1 * z1)
+                   / (s00 * s11 - s01 * s01))
+        trace = float(hph[0, 0] + hph[1, 1])
+        excess_power = 0.5 * float(z @ z) - 0.5 * trace - noise2 / self.gravity**2
+        cap = 25.0 * max(sig2, 1e-12)
+        w = min(window / self.adapt_s, 1.0)
+        self._lp_innovation_var += w * (min(max(excess_power, 0.0), cap) - self._lp_innovation_var)
+        if d2 > self.gravity_gate**2:  # robust: an outlier is de-weighted, never trusted
+            sig2 *= (d2 / self.gravity_gate**2) ** 2
+        # correlated over the low-pass: one update is worth window / (lp_correlation τ)
+        sig2 *= max(self.lp_correlation * tau / window, 1.0)
+        return resid2, (z, hz, [sig2, sig2])
+
     def _align(
         self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray, six: bool
     ) -> None:
@@ -283,8 +383,7 @@ class StabplatEstimator(Estimator):
             # the nominal is already level: keep only the covariance
             _, self.kf.P = schmidt_update(np.zeros(NX), self.kf.P, np.zeros(2), hz,
                                           np.eye(2) * max(var, 1e-12))
-        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
-        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+        self._report_sigma()
 
     def _learn_from_alignment(self, six: bool, per_block: int, q: FloatArray) -> None:
         """What the alignment second says about the IMU, used from then on (docs/estimator.md,
@@ -324,6 +423,17 @@ class StabplatEstimator(Estimator):
             if var > self.kf.P[BIAS.start + i, BIAS.start + i]:
                 self.kf.P[BIAS.start + i, BIAS.start + i] = var
 
+    def _report_sigma(self) -> None:
+        """σ of (roll, pitch, azimuth) and of the tilt from P, plus the low-passed linear
+        acceleration the estimate follows (``_lp_resid2`` rad² per horizontal axis): correlated
+        over the low-pass's time constant, it is not averaged away by the updates, so it is an
+        error of the estimate that P (which treats it as the measurement's noise) leaves out."""
+        cov = self.kf.P[PHI, PHI].copy()
+        cov[0, 0] += self._lp_resid2
+        cov[1, 1] += self._lp_resid2
+        self._sigma = euler_sigma(self._q, cov)
+        self._tilt_sigma = math.sqrt(max(float(cov[0, 0] + cov[1, 1]), 0.0))
+
     @property
     def drift_sigma(self) -> FloatArray:
         """1-σ ``(3,)`` rad/s of the drift estimate (constant, Gauss-Markov and g-sensitivity
@@ -360,8 +470,7 @@ class StabplatEstimator(Estimator):
         if not measurements:  # between gravity windows: prediction only
             self._q = q_end
             self._drift = self._bias + self._gm + self._gsens @ blk.f_plat
-            self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
-            self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+            self._report_sigma()
             return
         x = self._update(measurements, blk)
         self._inject(x, q_end, blk.f_plat)
@@ -404,7 +513,18 @@ class StabplatEstimator(Estimator):
         self._g_dt += dt
         self._g_excess += abs(math.sqrt(float(f_grav @ f_grav)) - self._g_ref) * dt
         if self._g_dt >= self.gravity_window_s - 1e-9:
-            return self._gravity_update(r_mid, f_grav, six, self.kf.P)
+            if self.gravity_lowpass_s <= 0.0:
+                return self._gravity_update(r_mid, f_grav, six, self.kf.P)
+            # both directions, the block's own and the low-passed one; the one whose noise
+            # is smaller is used (a quiet platform: the block's; a moving body: the low-pass)
+            window = (self._g_sum / max(self._g_n, 1), self._g_n, self._g_dt)
+            block = self._gravity_update(r_mid, f_grav, six, self.kf.P)
+            w_turn = blk.w_mean - blk.earth_plat
+            resid2, low = self._lowpass_gravity_update(
+                r_mid, f_grav, six, self.kf.P, math.sqrt(float(w_turn @ w_turn)), *window)
+            use_low = low[2][0] < block[2][0]
+            self._lp_resid2 = resid2 if use_low else 0.0
+            return low if use_low else block
         return None
 
     def _zero_rate(self, blocks: Blocks, b: int, blk: _Block) -> _Measurement | None:
@@ -501,7 +621,11 @@ class StabplatEstimator(Estimator):
 
     def _inject(self, x: FloatArray, q_end: FloatArray, f_plat: FloatArray) -> None:
         """The error state into the nominal one, then reset to zero."""
-        self._q = quat.multiply1(quat.exp_map1(x[PHI]), q_end)
+        correction = quat.exp_map1(x[PHI])
+        self._q = quat.multiply1(correction, q_end)
+        if self._lp_f:  # the low-pass state is held in the estimated ENU frame
+            turn = quat.to_matrix1(correction)
+            self._lp_f = [turn @ v for v in self._lp_f]
         self._bias = self._bias + x[BIAS]
         self._gm = self._gm + x[GM]
         self._acc_bias = self._acc_bias + x[ACC_BIAS]
@@ -514,5 +638,4 @@ class StabplatEstimator(Estimator):
         self._gain = np.asarray(np.linalg.inv(_EYE3 + self._dm), dtype=np.float64)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
-        self._sigma = euler_sigma(self._q, self.kf.P[PHI, PHI])
-        self._tilt_sigma = math.sqrt(max(float(self.kf.P[0, 0] + self.kf.P[1, 1]), 0.0))
+        self._report_sigma()

@@ -57,8 +57,9 @@ def test_sustained_linear_acceleration_does_not_tilt_the_estimate() -> None:
     """10 s at rest, then 1.5 m/s² along x for 12 s (a vehicle speeding up, 8.7° of apparent
     tilt) while the body turns slowly about its vertical, then 1.5 m/s² the other way: the
     estimate stays level. A gravity update that trusts the accelerating frame follows the
-    apparent vertical (8.7°) within a few of its time constants: the same filter with its
-    sustained-acceleration and outlier tests switched off does, which shows the test bites."""
+    apparent vertical (8.7°) within a few of its time constants: the same filter taking
+    gravity block by block with its sustained-acceleration and outlier tests switched off
+    does, which shows the test bites."""
     n = int(40.0 * RATE_HZ)
     t = np.arange(n) / RATE_HZ
     rate = np.zeros((n, 3))
@@ -73,9 +74,10 @@ def test_sustained_linear_acceleration_does_not_tilt_the_estimate() -> None:
     # at most half of what believing the accelerometers gives, at any instant
     assert float(err[accelerating].max()) < 0.5 * TRUSTED_TILT_DEG, float(err.max())
     assert float(np.sqrt(np.mean(err[t > 2.0] ** 2))) < 0.25 * TRUSTED_TILT_DEG
-    # the same filter trusting the accelerating frame: |f| − g read as white, no gate
-    trusting, _ = _tilt_error_deg(t, gyro, acc, q_true, accel_corr_s=0.0, gravity_gate=1e9,
-                                  adapt_s=1e9)
+    # the same filter trusting the accelerating frame: gravity block by block, |f| − g read
+    # as white, no gate
+    trusting, _ = _tilt_error_deg(t, gyro, acc, q_true, gravity_lowpass_s=0.0,
+                                  accel_corr_s=0.0, gravity_gate=1e9, adapt_s=1e9)
     assert float(trusting[accelerating].max()) > 0.5 * TRUSTED_TILT_DEG, float(trusting.max())
 
 
@@ -109,3 +111,71 @@ def test_fast_combined_motion_for_minutes_stays_bounded() -> None:
     late = t > 12.0
     assert float(np.sqrt(np.mean(err[late] ** 2))) < 3.0, float(np.sqrt(np.mean(err[late] ** 2)))
     assert float(err[late].max()) < 10.0, float(err.max())
+
+
+SIX_RATE_HZ = 1000.0
+SIX_LEVER_M = 0.1
+# the independent six-accelerometer case of issue #16: per-block gravity gave 0.5-0.65° there,
+# its error growing through the run; low-passed in the reference frame it stays near 0.1°
+SIX_TILT_RMS_MAX = 0.3  # degrees
+SIX_COVERAGE_MIN = 0.9  # fraction of samples within 2σ
+
+
+def _six_accelerometer_case(seed: int, duration_s: float
+                            ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``(t, gyro, acc (N, 6), q_true)`` at 1 kHz: slow rotations (below 0.3 rad/s, periods of
+    10-50 s) with sustained sinusoidal linear accelerations of 0.5-1.5 m/s² at 0.2-2 Hz,
+    after 10 s at rest. Each sensor of pair i reads ``f_i ∓ L (|ω|² − ω_i²)`` (eq. 2) plus its
+    own bias and noise."""
+    n = int(duration_s * SIX_RATE_HZ)
+    t = np.arange(n) / SIX_RATE_HZ
+    rng = np.random.default_rng(seed)
+    moving = np.clip((t - 10.0) / 2.0, 0.0, 1.0)
+    rate = np.zeros((n, 3))
+    acc_world = np.zeros((n, 3))
+    for axis in range(3):
+        for _ in range(2):
+            rate[:, axis] += rng.uniform(0.05, 0.15) * np.sin(
+                2.0 * np.pi * rng.uniform(0.02, 0.1) * t + rng.uniform(0, 2 * np.pi))
+        for _ in range(2):
+            acc_world[:, axis] += rng.uniform(0.5, 1.5) * np.sin(
+                2.0 * np.pi * rng.uniform(0.2, 2.0) * t + rng.uniform(0, 2 * np.pi))
+    acc_world[:, 2] *= 0.5  # mostly horizontal: what tilts a gravity direction
+    rate *= moving[:, None]
+    acc_world *= moving[:, None]
+    q_true = integrate_per_sample(quat.IDENTITY, rate, np.full(n, 1.0 / SIX_RATE_HZ))
+    r = quat.to_matrix(q_true)
+    f = np.einsum("nji,nj->ni", r, acc_world + np.array([0.0, 0.0, G]))
+    lever = SIX_LEVER_M * (np.sum(rate**2, axis=1)[:, None] - rate**2)  # L (|ω|² − ω_i²)
+    acc = np.empty((n, 6))
+    acc[:, 0::2] = f - lever + rng.normal(0.0, ACC_NOISE, (n, 3)) + rng.normal(0.0, 0.03, 3)
+    acc[:, 1::2] = f + lever + rng.normal(0.0, ACC_NOISE, (n, 3)) + rng.normal(0.0, 0.03, 3)
+    gyro = rate + np.radians([0.03, -0.02, 0.04]) + rng.normal(0.0, GYRO_NOISE, (n, 3))
+    return t, gyro, acc, q_true
+
+
+def _six_tilt(t: FloatArray, gyro: FloatArray, acc: FloatArray, q_true: FloatArray,
+              **params: float) -> tuple[FloatArray, FloatArray]:
+    est = make_estimator("stabplat", rate_hz=SIX_RATE_HZ, earth_rate=False,
+                         lever_arm_m=(SIX_LEVER_M,) * 3, **params)
+    parts = [est.update(t[i:i + 1000], gyro[i:i + 1000], acc[i:i + 1000])
+             for i in range(0, len(t), 1000)]
+    q = np.concatenate([p.q for p in parts])
+    sigma = np.concatenate([p.tilt_sigma_deg for p in parts])
+    return np.degrees(tilt_angle(q, q_true)), sigma
+
+
+def test_six_accelerometers_under_sustained_oscillating_acceleration() -> None:
+    """Slow rotations with 0.5-1.5 m/s² of sinusoidal acceleration at 0.2-2 Hz for two
+    minutes: the tilt stays well below what those accelerations show (up to 9°), does not
+    grow through the run, and its σ covers it. Gravity taken block by block (the filter
+    before its low-pass) is pulled by them: the same data give it more than twice the error."""
+    t, gyro, acc, q_true = _six_accelerometer_case(seed=21, duration_s=130.0)
+    err, sigma = _six_tilt(t, gyro, acc, q_true)
+    moving, last = t > 12.0, t > t[-1] - 30.0
+    rms = float(np.sqrt(np.mean(err[moving] ** 2)))
+    assert rms < SIX_TILT_RMS_MAX, rms
+    assert float(np.sqrt(np.mean(err[last] ** 2))) < SIX_TILT_RMS_MAX
+    assert float(np.mean(err[moving] <= 2.0 * sigma[moving])) >= SIX_COVERAGE_MIN
+    per_block, _ = _six_tilt(t, gyro, acc, q_true, gravity_lowpass_s=0.0)
+    assert float(np.sqrt(np.mean(per_block[moving] ** 2))) > 2.0 * rms
