@@ -108,7 +108,7 @@ class StabplatEstimator(Estimator):
         # what of the linear acceleration survives that low-pass, for the reported σ: this
         # fraction of the raw blocks' unexplained power, and the gyros' relative error
         # (scale, misalignment) times the angle turned over the time constant
-        self.lp_residual_fraction = float(params.pop("lp_residual_fraction", 0.003))
+        self.lp_residual_fraction = float(params.pop("lp_residual_fraction", 0.006))
         self.lp_rotation_error = float(params.pop("lp_rotation_error", 0.001))
         # how many time constants one low-passed direction counts for, as independent
         # measurements go (1: one per τ, which left the ship's gyro drift uncorrected for
