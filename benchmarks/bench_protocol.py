@@ -4,26 +4,32 @@ Run as `stabplat bench protocol [--seconds S] [--batch N] [--repeats R] [--chunk
 [--wall]`. Prints
 
     protocol.decode samples_per_s=N naive_samples_per_s=M ratio=R
-    protocol.decode_gateway samples_per_s=N ratio=R
+    protocol.decode_numpy samples_per_s=N ratio=R
     protocol.decode_c samples_per_s=N
     protocol.encode samples_per_s=N
 
 each the median over the repeats. The decode side feeds one bytes buffer (telemetry plus a
-10 Hz status stream, as the board sends it) to one Decoder in fixed-size chunks. The naive
-reference decodes the same bytes in the same run the obvious way: per frame one `struct`
-unpack of the whole frame and one `binascii.crc_hqx`, then the nine 12-bit codes of each sample
-split with Python integer operations into a tuple per sample (no numpy); `ratio` is ours over
-it, the figure that travels between machines. `decode_c` is the C reference decoder
-(protocol/c/, built with the host's cc through ctypes) on the same bytes, when a compiler is
-there. `decode_gateway` is `protocol.Decoder` as the gateway builds it: the same framing, CRC
-and sequence accounting in Python, with the jitted telemetry unpacker of gateway/_kernels.py
-in place of the numpy one (`Decoder(unpack=...)`). Encoding is
-one `Encoder.encode(Telemetry)` per batch, or with --block one `Encoder.encode_telemetry` per
+10 Hz status stream, as the board sends it) to one decoder in fixed-size chunks (4 KiB by
+default), every decoder the same bytes in the same chunks. The naive reference decodes them
+in the same run the obvious way: per frame one `struct` unpack of the whole frame and one
+`binascii.crc_hqx`, then the nine 12-bit codes of each sample split with Python integer
+operations into a tuple per sample (no numpy); `ratio` is a decoder's speed over it, the
+figure that travels between machines.
+
+`decode` is the decoder the gateway runs (`gateway._kernels.host_decoder()`, the one its
+reader thread feeds): `protocol.Decoder` with the compiled run check (a read's back-to-back
+telemetry frames checked, CRC included, in one call) and the compiled unpacker; framing
+rules, sequence accounting and counters are the same Python code as without them.
+`decode_numpy` is `protocol.Decoder()` as it comes, no numba (frame by frame, numpy
+unpacking). `decode_c` is the C reference decoder (protocol/c/, built with the host's cc
+through ctypes) on the same bytes, when a compiler is there. Encoding is one
+`Encoder.encode(Telemetry)` per batch, or with --block one `Encoder.encode_telemetry` per
 second of samples (the vectorised path).
 
 Times are CPU seconds of this process (`time.process_time`), i.e. samples per second of one
-busy core, so other jobs on a shared machine do not distort the figure; `--wall` uses the wall
-clock instead (the two agree on an idle machine).
+busy core, so other jobs on a shared machine do not distort the figure much; `--wall` uses
+the wall clock instead (the two agree on an idle machine). The decoders take turns within
+each repeat, so a busy spell hits them alike.
 """
 
 from __future__ import annotations
@@ -49,8 +55,6 @@ from protocol import (
     make_samples,
     raw,
 )
-from protocol.framing import TelemetryUnpacker
-from protocol.wire import unpack_telemetry
 
 Clock = Callable[[], float]
 
@@ -184,9 +188,8 @@ def _decode_naive(stream: bytes, chunk: int, clock: Clock) -> tuple[int, float]:
 
 
 def _decode(
-    stream: bytes, chunk: int, clock: Clock, unpack: TelemetryUnpacker = unpack_telemetry
+    stream: bytes, chunk: int, clock: Clock, decoder: Decoder
 ) -> tuple[int, float, Decoder]:
-    decoder = Decoder(unpack=unpack)
     feed = decoder.feed
     samples = 0
     start = clock()
@@ -211,14 +214,12 @@ def _c_decoder() -> Callable[[bytes, int, Clock], tuple[int, float]] | None:
     return lib.time_decode
 
 
-def _gateway_unpacker() -> TelemetryUnpacker | None:
-    """The gateway's jitted unpacker, compiled before timing; None without numba."""
-    try:
-        from gateway import _kernels  # noqa: PLC0415
-    except ImportError:
-        return None
+def _gateway_decoder() -> Callable[[], Decoder]:
+    """The gateway's decoder, its kernels compiled (or loaded from the cache) before timing."""
+    from gateway import _kernels  # noqa: PLC0415
+
     _kernels.warm_up()
-    return _kernels.unpack_telemetry
+    return _kernels.host_decoder
 
 
 def main(argv: list[str]) -> int:
@@ -251,24 +252,23 @@ def main(argv: list[str]) -> int:
         encode_rates.append(total / elapsed)
     naive_rates: list[float] = []
     c_rates: list[float] = []
-    gateway_rates: list[float] = []
+    numpy_rates: list[float] = []
     c_decoder = _c_decoder()
-    jitted = _gateway_unpacker()
-    for _ in range(args.repeats):  # interleaved, so a busy spell hits both alike
-        decoded, elapsed, decoder = _decode(stream, args.chunk, clock)
-        if decoded != total or decoder.stats.crc_errors or decoder.stats.bytes_skipped:
-            print(f"protocol bench: decoded {decoded} of {total} samples: {decoder!r}",
-                  file=sys.stderr)
-            return 1
-        decode_rates.append(decoded / elapsed)
+    gateway_decoder = _gateway_decoder()
+    for _ in range(args.repeats):  # interleaved, so a busy spell hits all alike
+        for make, rates in ((gateway_decoder, decode_rates), (Decoder, numpy_rates)):
+            decoded, elapsed, decoder = _decode(stream, args.chunk, clock, make())
+            s = decoder.stats
+            if decoded != total or s.crc_errors or s.bytes_skipped or s.frames_lost:
+                print(f"protocol bench: decoded {decoded} of {total} samples: {decoder!r}",
+                      file=sys.stderr)  # fmt: skip
+                return 1
+            rates.append(decoded / elapsed)
         naive, elapsed = _decode_naive(stream, args.chunk, clock)
         if naive != total:
             print(f"protocol bench: the naive decoder got {naive} of {total}", file=sys.stderr)
             return 1
         naive_rates.append(naive / elapsed)
-        if jitted is not None:
-            decoded, elapsed, _ = _decode(stream, args.chunk, clock, jitted)
-            gateway_rates.append(decoded / elapsed)
         if c_decoder is not None:
             decoded_c, elapsed = c_decoder(stream, args.chunk, clock)
             if decoded_c != total:
@@ -282,9 +282,8 @@ def main(argv: list[str]) -> int:
         f"protocol.decode samples_per_s={ours:.0f} naive_samples_per_s={naive_rate:.0f} "
         f"ratio={ours / naive_rate:.2f}"
     )
-    if gateway_rates:
-        rate = statistics.median(gateway_rates)
-        print(f"protocol.decode_gateway samples_per_s={rate:.0f} ratio={rate / naive_rate:.2f}")
+    rate = statistics.median(numpy_rates)
+    print(f"protocol.decode_numpy samples_per_s={rate:.0f} ratio={rate / naive_rate:.2f}")
     if c_rates:
         print(f"protocol.decode_c samples_per_s={statistics.median(c_rates):.0f}")
     else:

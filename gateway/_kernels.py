@@ -10,6 +10,12 @@ both in ~35 µs. ``protocol`` stays numpy only (docs/architecture.md): the decod
 - :func:`unpack_telemetry`: the same signature and the same read-only ``(frames, batch)``
   ``SAMPLE_DTYPE`` array as ``protocol.wire.unpack_telemetry``, bit for bit (a property test
   compares the two on arbitrary payloads);
+- :func:`telemetry_run`: the decoder's ``check_run``: how many good telemetry frames follow
+  one another in the buffer (sync, header, sequence, mode, period, CRC and the final-0xA5
+  rule), one loop and a two-bytes-a-step CRC table, so that ``Decoder.feed`` takes a whole
+  read's frames in one step instead of one Python iteration each (the differential tests
+  feed corrupted, reordered and cut streams to it and to the frame-by-frame decoder);
+  :func:`host_decoder` is the gateway's decoder with both;
 - :func:`unwrap_ticks`: the per-sample rule of ``gateway.timesync.TickUnwrapper`` (wraps
   removed, a step backwards taken as zero), one loop instead of the vectorised fast path and
   its fallback;
@@ -34,10 +40,33 @@ from numpy.typing import NDArray
 from protocol import raw
 from protocol.calibration import Calibration
 from protocol.framing import Decoder, encode_frame
-from protocol.messages import SAMPLE_DTYPE, STATUS_BATCH_MASK, Telemetry, make_samples
-from protocol.wire import BATCH_HEADER_SIZE, SAMPLE_WIRE_SIZE
+from protocol.messages import (
+    SAMPLE_DTYPE,
+    STATUS_BATCH_MASK,
+    STATUS_MODE_MASK,
+    BoardMode,
+    MsgType,
+    Telemetry,
+    make_samples,
+)
+from protocol.wire import (
+    BATCH_HEADER_SIZE,
+    CRC_INIT,
+    CRC_SIZE,
+    HEADER_SIZE,
+    PROTOCOL_VERSION,
+    SAMPLE_WIRE_SIZE,
+    SYNC,
+)
 
-__all__ = ["unpack_telemetry", "FrameCalibrator", "unwrap_ticks", "warm_up"]
+__all__ = [
+    "FrameCalibrator",
+    "host_decoder",
+    "telemetry_run",
+    "unpack_telemetry",
+    "unwrap_ticks",
+    "warm_up",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -79,6 +108,76 @@ def _unpack_words(
             words[i, 17] = (last >> 12) | batch_status
             p += SAMPLE_WIRE_SIZE
             i += 1
+
+
+def _crc_tables() -> NDArray[np.int64]:
+    """CRC-16/CCITT-FALSE (polynomial 0x1021, MSB first) two bytes at a time: row 0 is the
+    usual table (the CRC register's top byte xor the next byte -> the next register), row 1
+    the same for the byte before, so that ``crc' = T1[(crc >> 8) ^ b0] ^ T0[(crc & 0xFF) ^ b1]``
+    (both follow from the CRC being linear)."""
+    tables = np.empty((2, 256), dtype=np.int64)
+    for byte in range(256):
+        crc = byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else crc << 1
+        tables[0, byte] = crc & 0xFFFF
+    for byte in range(256):
+        t = int(tables[0, byte])
+        tables[1, byte] = ((t & 0xFF) << 8) ^ int(tables[0, t >> 8])
+    return tables
+
+
+_CRC_TABLES = _crc_tables()  # a constant of the compiled code
+_VERSION = PROTOCOL_VERSION
+_TELEMETRY = int(MsgType.TELEMETRY)
+_MAX_MODE_BITS = int(max(BoardMode)) << 4
+# the sync bytes and the mode bits of batch_status' low byte, as _good_run checks them
+assert SYNC == b"\xa5\x5a" and STATUS_MODE_MASK == 0x70
+
+
+@njit(cache=True)
+def _good_run(buf: NDArray[np.uint8], start: int, length: int, seq: int) -> int:
+    """Frames from ``start`` on, back to back, that a ``protocol.framing.RunChecker``
+    counts (each check it lists, in one loop)."""
+    t0 = _CRC_TABLES[0]
+    t1 = _CRC_TABLES[1]
+    stride = length + HEADER_SIZE + CRC_SIZE
+    count = (buf.shape[0] - start) // stride
+    needs_period = length > BATCH_HEADER_SIZE + SAMPLE_WIRE_SIZE
+    for k in range(count):
+        p = start + k * stride
+        if (buf[p] != 0xA5 or buf[p + 1] != 0x5A or buf[p + 2] != _VERSION
+                or buf[p + 3] != _TELEMETRY):
+            return k
+        if (np.int64(buf[p + 4]) | (np.int64(buf[p + 5]) << 8)) != (seq + k) & 0xFFFF:
+            return k
+        if (np.int64(buf[p + 6]) | (np.int64(buf[p + 7]) << 8)) != length:
+            return k
+        if (np.int64(buf[p + 14]) & 0x70) > _MAX_MODE_BITS:  # an undefined mode
+            return k
+        if needs_period and buf[p + 12] == 0 and buf[p + 13] == 0:
+            return k
+        end = p + stride
+        if buf[end - 1] == 0xA5:  # rule 4: the frame-by-frame path resumes on it
+            return k
+        crc = np.int64(CRC_INIT)
+        i = p + 2
+        body_end = end - CRC_SIZE
+        while i + 1 < body_end:
+            crc = (t1[(crc >> 8) ^ np.int64(buf[i])]
+                   ^ t0[(crc & 0xFF) ^ np.int64(buf[i + 1])])
+            i += 2
+        if i < body_end:
+            crc = ((crc << 8) & 0xFFFF) ^ t0[(crc >> 8) ^ np.int64(buf[i])]
+        if crc != (np.int64(buf[end - 2]) | (np.int64(buf[end - 1]) << 8)):
+            return k
+    return count
+
+
+def telemetry_run(buffer: bytes, start: int, length: int, seq: int) -> int:
+    """A ``protocol.framing.RunChecker``: how many good telemetry frames with
+    ``length``-byte payloads, numbered on from ``seq``, follow one another from ``start``."""
+    return int(_good_run(np.frombuffer(buffer, np.uint8), start, length, seq))
 
 
 def unpack_telemetry(
@@ -197,12 +296,19 @@ class FrameCalibrator:
         return f"FrameCalibrator({self.calibration!r})"
 
 
+def host_decoder() -> Decoder:
+    """The gateway's decoder of the board's stream: ``protocol.Decoder`` with both compiled
+    steps (``stabplat bench protocol`` times this one)."""
+    return Decoder(unpack=unpack_telemetry, check_run=telemetry_run, receiver="host")
+
+
 def warm_up() -> None:
     """Compile both kernels (or load them from numba's cache) with the argument types of the
     live path, so that the first frames are not held up behind the compiler (about a second
     on a fresh install, during which the board's first acks would time out)."""
-    frame = encode_frame(Telemetry(make_samples(1)), 0)
-    (message,) = Decoder(unpack=unpack_telemetry).feed(frame)
+    frames = [encode_frame(Telemetry(make_samples(1)), seq) for seq in range(3)]
+    decoder = host_decoder()
+    message = decoder.feed(b"".join(frames))[-1]  # the last two in one telemetry_run
     assert isinstance(message, Telemetry)
     FrameCalibrator(Calibration.nominal())(message.samples)
     unwrap_ticks(message.samples["ticks"], 0, 0, np.empty(1, dtype=np.int64))

@@ -31,10 +31,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gateway import _kernels
-from gateway._kernels import FrameCalibrator, unpack_telemetry
+from gateway._kernels import FrameCalibrator
 from gateway.timesync import ClockEstimate, TickClock, TickUnwrapper
 from gateway.transports import Link
-from protocol import Decoder, raw
+from protocol import raw
 from protocol.calibration import Calibration
 from protocol.messages import (
     Ack,
@@ -300,8 +300,8 @@ class Pipeline:
         on_status: Callable[[Status], None] | None = None,
     ) -> None:
         self.link = link
-        # the jitted twin of the numpy unpacker; board -> host types only (docs/protocol.md §5)
-        self.decoder = Decoder(unpack=unpack_telemetry, receiver="host")
+        # compiled run check and unpacker; board -> host types only (docs/protocol.md §5)
+        self.decoder = _kernels.host_decoder()
         self.calibration = calibration
         self._calibrate = FrameCalibrator(calibration)
         self._estimator_factory = estimator_factory

@@ -46,7 +46,14 @@ from protocol.wire import (
     unpack_telemetry,
 )
 
-__all__ = ["Decoder", "DecoderStats", "Encoder", "TelemetryUnpacker", "encode_frame"]
+__all__ = [
+    "Decoder",
+    "DecoderStats",
+    "Encoder",
+    "RunChecker",
+    "TelemetryUnpacker",
+    "encode_frame",
+]
 
 _HEADER = struct.Struct("<BBHH")  # after the sync: version, type, seq, length
 _CRC = struct.Struct("<H")
@@ -61,6 +68,8 @@ _BATCH_OF_LENGTH = {
     for n in range(1, (MAX_PAYLOAD - BATCH_HEADER_SIZE) // SAMPLE_WIRE_SIZE + 1)
 }
 _STATUS_SIZE = PAYLOAD_SIZE[MsgType.STATUS]
+_FRAMING = HEADER_SIZE + CRC_SIZE
+_RUN_MIN = 2  # frames: below this the frame-by-frame loop is as quick as checking a run
 unpack_uptime = struct.Struct("<I").unpack_from
 # The reorder window of docs/protocol.md §4: bit k set = seq (newest - k) received or accounted.
 _WINDOW = 32
@@ -80,6 +89,12 @@ _set_seq = vars(Telemetry)["seq"].__set__
 
 # unpack(buffer, frames, batch, offset, stride) -> (frames, batch) SAMPLE_DTYPE, read-only
 TelemetryUnpacker = Callable[[bytes, int, int, int, int], npt.NDArray[np.void]]
+# check_run(buffer, start, payload length, seq) -> how many frames from `start` on, back to
+# back, are telemetry frames that the frame-by-frame rules would each take as the next frame
+# with nothing else happening: sync, this version, the telemetry type, a payload of `length`,
+# the numbers `seq`, `seq + 1`, ..., a good CRC, a defined mode, a period unless one sample,
+# and a last byte that is not 0xA5 (rule 4 resumes the search on it).
+RunChecker = Callable[[bytes, int, int, int], int]
 
 
 def encode_frame(msg: Message, seq: int) -> bytes:
@@ -187,9 +202,14 @@ class Decoder:
     `unknown_type`, docs/protocol.md §6); "any" (the default, for tools) decodes both.
 
     `unpack` turns runs of telemetry payloads into samples; by default `wire.unpack_telemetry`
-    (numpy). A host that decodes 500 frames a second may pass a compiled equivalent with the
-    same signature and results (the gateway does: `gateway/_kernels.py`); framing, CRC and
-    sequence checks stay here either way.
+    (numpy). `check_run`, if given, tells how many good telemetry frames follow one another
+    from a frame that continues the sequence (`RunChecker` says what it must check); the
+    decoder then takes that many in one step, with the sequence accounting and counters of
+    frame by frame, and anything else one frame at a time. In Python the frame-by-frame loop
+    is as quick as any such check, so the default is none; a host that decodes 500 frames a
+    second passes compiled ones with the same signatures and results (the gateway does:
+    `gateway/_kernels.py`). The framing rules and the sequence accounting stay here either
+    way.
     """
 
     __slots__ = (
@@ -200,6 +220,7 @@ class Decoder:
         "_next_seq",
         "_report_rejected",
         "_types",
+        "_check_run",
         "_unpack",
         "_window",
         "stats",
@@ -211,6 +232,7 @@ class Decoder:
         report_rejected: bool = False,
         max_payload: int = MAX_PAYLOAD,
         unpack: TelemetryUnpacker = unpack_telemetry,
+        check_run: RunChecker | None = None,
         receiver: str = "any",
     ) -> None:
         if not 0 < max_payload <= MAX_PAYLOAD:
@@ -218,6 +240,7 @@ class Decoder:
         if receiver not in _RECEIVER_TYPES:
             raise ValueError(f"receiver must be one of {sorted(_RECEIVER_TYPES)}")
         self._unpack = unpack
+        self._check_run = check_run
         self._buf = b""
         self._floor = 0  # bytes at the buffer's head already counted in a good frame (0 or 1)
         self._next_seq = -1  # the seq that continues the sequence; -1: no history
@@ -314,7 +337,8 @@ class Decoder:
 
     def _consume(self, buf: bytes) -> list[Message]:
         out: list[Message | None] = []
-        telemetry: list[tuple[int, int, int, int]] = []  # (index in out, seq, start, batch)
+        # (index in out, seq, payload start, batch, frames back to back from there)
+        telemetry: list[tuple[int, int, int, int, int]] = []
         stats = self.stats
         find = buf.find
         view = memoryview(buf)
@@ -323,6 +347,7 @@ class Decoder:
         crc_hqx = binascii.crc_hqx
         max_payload = self._max_payload
         types = self._types
+        check_run = self._check_run
         floor = self._floor  # buf[:floor] is the last byte of a good frame: never "skipped"
         expected = self._next_seq
         window = self._window
@@ -351,6 +376,27 @@ class Decoder:
                 skipped += start >= floor
                 pos = start + 1
                 continue
+            if (
+                check_run is not None
+                and seq == expected
+                and msg_type == _TELEMETRY
+                and version == PROTOCOL_VERSION
+                and msg_type in types
+                and length in _BATCH_OF_LENGTH
+                and size - start >= _RUN_MIN * (length + _FRAMING)
+            ):
+                run = check_run(buf, start, length, seq)
+                if run:  # `run` good telemetry frames back to back, numbered on from `seq`
+                    gone = window >> (_WINDOW - run) if run < _WINDOW else window
+                    lost += min(run, _WINDOW) - gone.bit_count()
+                    window = ((window << run) | ((1 << run) - 1)) & _WINDOW_FULL
+                    expected = (seq + run) & 0xFFFF
+                    telemetry.append(
+                        (len(out), seq, start + HEADER_SIZE, _BATCH_OF_LENGTH[length], run)
+                    )
+                    out.extend([None] * run)
+                    pos = start + run * (length + _FRAMING)
+                    continue
             end = start + HEADER_SIZE + length + CRC_SIZE
             if end > size:
                 break
@@ -397,7 +443,7 @@ class Decoder:
                 ):  # an undefined mode (6, 7), or a period of 0 for more than one sample
                     rejected.append((len(out), msg_type, seq, NackReason.BAD_VALUE))
                 else:
-                    telemetry.append((len(out), seq, payload_start, batch))
+                    telemetry.append((len(out), seq, payload_start, batch, 1))
                 out.append(None)
                 continue
             if length != PAYLOAD_SIZE[msg_type]:  # type: ignore[index]
@@ -433,34 +479,49 @@ class Decoder:
         return messages  # type: ignore[return-value]
 
     def _fill_telemetry(
-        self, buf: bytes, frames: list[tuple[int, int, int, int]], out: list[Message | None]
+        self, buf: bytes, runs: list[tuple[int, int, int, int, int]], out: list[Message | None]
     ) -> None:
-        """Unpack every telemetry frame of one feed at once (one numpy pass per run of
+        """Unpack every telemetry frame of one feed at once (one `unpack` call per stretch of
         frames with the same batch size) and put the messages in their places in `out`."""
         unpack = self._unpack
-        run_start = 0
-        count = len(frames)
-        while run_start < count:
-            batch = frames[run_start][3]
-            run_end = run_start + 1
-            while run_end < count and frames[run_end][3] == batch:
-                run_end += 1
-            run = frames[run_start:run_end]
+        first = 0
+        count = len(runs)
+        while first < count:
+            batch = runs[first][3]
+            last = first + 1
+            while last < count and runs[last][3] == batch:
+                last += 1
+            group = runs[first:last]
             length = BATCH_HEADER_SIZE + SAMPLE_WIRE_SIZE * batch
-            framed = length + HEADER_SIZE + CRC_SIZE
-            first, last = run[0][2], run[-1][2]
-            if last - first == (len(run) - 1) * framed:
+            framed = length + _FRAMING
+            frames = sum([run[4] for run in group])
+            start = group[0][2]
+            if group[-1][2] + group[-1][4] * framed - start == frames * framed:
                 # Back to back in the buffer (the usual case): read them where they are.
-                samples = unpack(buf, len(run), batch, first, framed)
+                samples = unpack(buf, frames, batch, start, framed)
             else:
-                blob = b"".join([buf[start : start + length] for _, _, start, _ in run])
-                samples = unpack(blob, len(run), batch, 0, length)
-            for (index, seq, _, _), batch_samples in zip(run, samples, strict=True):
-                msg = _new_telemetry(Telemetry)
-                _set_samples(msg, batch_samples)
-                _set_seq(msg, seq)
-                out[index] = msg
-            run_start = run_end
+                blob = b"".join([
+                    buf[at : at + length]
+                    for _, _, run_start, _, n in group
+                    for at in range(run_start, run_start + n * framed, framed)
+                ])  # fmt: skip
+                samples = unpack(blob, frames, batch, 0, length)
+            rows = iter(samples)
+            for index, seq, _, _, n in group:
+                if n == 1:  # a frame taken on its own
+                    msg = _new_telemetry(Telemetry)
+                    _set_samples(msg, next(rows))
+                    _set_seq(msg, seq)
+                    out[index] = msg
+                    continue
+                # the rows of this run (strict=False: `rows` goes on into the next run)
+                numbered = zip(range(index, index + n), range(seq, seq + n), rows, strict=False)
+                for at, number, row in numbered:
+                    msg = _new_telemetry(Telemetry)
+                    _set_samples(msg, row)
+                    _set_seq(msg, number & 0xFFFF)
+                    out[at] = msg
+            first = last
 
     def __repr__(self) -> str:
         s = self.stats

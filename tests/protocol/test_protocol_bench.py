@@ -1,4 +1,4 @@
-"""The protocol benchmark runs and prints its three result lines (no timing is asserted)."""
+"""The protocol benchmark runs and prints its four result lines (no timing is asserted)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def test_benchmark_prints_its_lines(capsys: pytest.CaptureFixture[str]) -> None:
     assert re.fullmatch(
         r"protocol\.decode samples_per_s=\d+ naive_samples_per_s=\d+ ratio=\d+\.\d\d", lines[0]
     )
-    assert re.fullmatch(r"protocol\.decode_gateway samples_per_s=\d+ ratio=\d+\.\d\d", lines[1])
+    assert re.fullmatch(r"protocol\.decode_numpy samples_per_s=\d+ ratio=\d+\.\d\d", lines[1])
     match = re.fullmatch(r"protocol\.decode_c samples_per_s=(\d+)", lines[2])
     assert match and int(match.group(1)) > 0  # gcc is on the machine: the C decoder ran
     assert re.fullmatch(r"protocol\.encode samples_per_s=\d+", lines[3])
