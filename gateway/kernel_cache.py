@@ -19,6 +19,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,8 @@ log = logging.getLogger(__name__)
 
 _children: list[subprocess.Popen[bytes]] = []  # running now (stop_children ends them)
 
-# group -> the module whose jitted functions it compiles
+# group -> the module whose jitted functions it compiles (the estimator group compiles only the
+# estimator's: gateway._kernels is the gateway group's)
 GROUPS: dict[str, str] = {
     "estimator": "estimator._kernels",
     "simulator": "simulator._kernels",
@@ -116,7 +118,7 @@ def fill_group(group: str, job: dict[str, Any]) -> None:
         _kernels.warm_up()
     elif group == "estimator":
         from estimator import make_estimator
-        from gateway.pipeline import warm_up_kernels
+        from gateway.pipeline import warm_up_estimator
 
         lever = tuple(float(x) for x in job["lever_arm_m"])
 
@@ -126,7 +128,7 @@ def fill_group(group: str, job: dict[str, Any]) -> None:
                 latitude_deg=job["latitude_deg"],
             )  # fmt: skip
 
-        warm_up_kernels(factory, job["rate_hz"])
+        warm_up_estimator(factory, job["rate_hz"])
     elif group == "simulator":
         from simulator import Board
 
@@ -143,11 +145,17 @@ def fill_cold_cache(
     settings: GatewaySettings,
     lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
     timeout_s: float = 600.0,
+    meanwhile: Callable[[], object] | None = None,
 ) -> list[str]:
     """Compile the cold groups in child processes, at most one per core at a time; returns
-    the groups filled. A child that fails is logged; the gateway then compiles in-process."""
+    the groups filled. A child that fails is logged; the gateway then compiles in-process.
+
+    ``meanwhile()`` runs here once the first children are started (the gateway imports what
+    it needs then, instead of after them), or at once when nothing is cold."""
     cold = cold_groups(settings)
     if not cold:
+        if meanwhile is not None:
+            meanwhile()
         return []
     started = time.monotonic()
     log.info("kernel cache cold for %s: compiling in child processes", ", ".join(cold))
@@ -166,6 +174,9 @@ def fill_cold_cache(
             )
             running.append((group, child))
             _children.append(child)
+        if meanwhile is not None:
+            meanwhile()
+            meanwhile = None
         group, child = running.pop(0)
         try:
             _, err = child.communicate(timeout=max(1.0, timeout_s - (time.monotonic() - started)))

@@ -55,6 +55,7 @@ __all__ = [
     "EstimatorLike",
     "EstimateLike",
     "RateWindow",
+    "warm_up_estimator",
     "warm_up_kernels",
 ]
 
@@ -601,6 +602,14 @@ def warm_up_kernels(
     empty numba cache this takes about 10 s; from the cache, well under one. The container
     image runs it at build time (docker/Dockerfile)."""
     _kernels.warm_up()
+    warm_up_estimator(estimator_factory, rate_hz)
+
+
+def warm_up_estimator(
+    estimator_factory: Callable[[float], EstimatorLike], rate_hz: float = 5000.0
+) -> None:
+    """The estimator's part of :func:`warm_up_kernels` (a kernel-cache child compiles only
+    these, the gateway's own kernels being another child's)."""
     n = int(rate_hz) + 51
     t = np.arange(1, n + 1) / rate_hz
     acc = np.tile([0.0, 0.0, 0.0, 0.0, 9.81, 9.81], (n, 1))

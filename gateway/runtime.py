@@ -55,15 +55,50 @@ class Startup:
         self._abandoned = False
         self._thread: threading.Thread | None = None
         self._done = threading.Event()
+        self.compiling = False  # child processes are filling a cold kernel cache
+
+    def start(self) -> None:
+        """Begin building on the starter thread (once; entering starts it if this did not)."""
+        with self._lock:
+            if self._thread is not None:
+                return
+            log.info(
+                "%s: the estimator and its jitted kernels load before data flows; "
+                "REST answers meanwhile (/health 503 until then)",
+                STARTING_KERNELS,
+            )
+            self._thread = threading.Thread(
+                target=self._run, name="stabplat-startup", daemon=True
+            )
+            self._thread.start()
+
+    def notify(
+        self,
+        on_ready: Callable[[Any], None] | None = None,
+        on_failed: Callable[[BaseException], None] | None = None,
+    ) -> None:
+        """Set the callbacks of the constructor after the start (the app that wants them is
+        made later); one whose event already happened runs at once, here."""
+        with self._lock:
+            self._on_ready, self._on_failed = on_ready, on_failed
+            gateway, error = self.gateway, self.error
+        if gateway is not None and on_ready is not None:
+            on_ready(gateway)
+        elif error is not None and on_failed is not None:
+            on_failed(error)
+
+    def wait_running(self, timeout: float) -> bool:
+        """Wait up to `timeout` s for the gateway to run; give up at once when the kernel
+        cache is cold (compiling takes tens of seconds) or the build failed."""
+        deadline = time.monotonic() + timeout
+        while not self._done.is_set() and not self.compiling:
+            if time.monotonic() >= deadline:
+                break
+            self._done.wait(0.02)
+        return self.gateway is not None
 
     def __enter__(self) -> Startup:
-        log.info(
-            "%s: the estimator and its jitted kernels load before data flows; "
-            "REST answers meanwhile (/health 503 until then)",
-            STARTING_KERNELS,
-        )
-        self._thread = threading.Thread(target=self._run, name="stabplat-startup", daemon=True)
-        self._thread.start()
+        self.start()
         return self
 
     def _run(self) -> None:
@@ -73,12 +108,14 @@ class Startup:
             gateway.pipeline.add_listener(_FirstAttitude(self.launched_mono))
             gateway.__enter__()
         except BaseException as exc:  # reported through /health and the log, never raised
-            self.error = exc
-            self.phase = f"failed to start: {exc}"
+            with self._lock:
+                self.error = exc
+                self.phase = f"failed to start: {exc}"
+                on_failed = self._on_failed
             log.error("the gateway failed to start: %s", exc, exc_info=exc)
             self._done.set()
-            if self._on_failed is not None:
-                self._on_failed(exc)
+            if on_failed is not None:
+                on_failed(exc)
             return
         with self._lock:
             abandoned = self._abandoned
@@ -86,26 +123,40 @@ class Startup:
                 self.gateway = gateway
                 self.phase = None
                 self.ready_s = time.monotonic() - self.launched_mono
+            on_ready = self._on_ready
         if abandoned:  # the server stopped while we were building
             gateway.__exit__(None, None, None)
         else:
             log.info("gateway running %.1f s after launch; waiting for telemetry", self.ready_s)
-            if self._on_ready is not None:
-                self._on_ready(gateway)
+            if on_ready is not None:
+                on_ready(gateway)
         self._done.set()
 
     def _fill_kernel_cache(self) -> None:
         # Cold, the kernels compile in child processes, in parallel and off this interpreter
         # (LLVM holds the GIL while compiling, which would starve REST); warm, this only reads
         # the cache indexes.
-        from gateway.kernel_cache import fill_cold_cache
+        from gateway.kernel_cache import cold_groups, fill_cold_cache
         from gateway.service import make_calibration
 
+        started = time.monotonic()
+        cold = False
         try:
             lever = tuple(float(x) for x in make_calibration(self.settings).lever_arm_m)
-            fill_cold_cache(self.settings, (lever[0], lever[1], lever[2]))
+            self.compiling = cold = bool(cold_groups(self.settings))
+            fill_cold_cache(
+                self.settings, (lever[0], lever[1], lever[2]), meanwhile=_import_the_rest
+            )
         except Exception:  # an optimisation: the gateway compiles in-process if this fails
             log.exception("filling the kernel cache in child processes failed")
+        finally:
+            self.compiling = False
+        log.info(
+            "kernel cache %s and the estimator imported %.1f s after launch (%.1f s)",
+            "filled" if cold else "ready",
+            time.monotonic() - self.launched_mono,
+            time.monotonic() - started,
+        )
 
     def wait(self, timeout: float | None = None) -> Any:
         """Block until the build ended; the gateway, or None (failed, or not yet)."""
@@ -125,6 +176,18 @@ class Startup:
 
     def __repr__(self) -> str:
         return f"Startup(phase={self.phase!r}, ready_s={self.ready_s})"
+
+
+def _import_the_rest() -> None:
+    """Import what the gateway imports only when it is built (the estimator's filters pull in
+    filterpy and scipy): while the kernel cache is filled in child processes, or at once."""
+    started = time.monotonic()
+    try:
+        import estimator.api  # noqa: F401
+        import simulator  # noqa: F401
+    except Exception:  # the build imports them again and reports what fails
+        log.debug("importing the estimator early failed", exc_info=True)
+    log.debug("estimator and simulator imported in %.1f s", time.monotonic() - started)
 
 
 class _FirstAttitude:
