@@ -44,7 +44,10 @@ def _get(url: str) -> tuple[int, bytes] | None:
         with urllib.request.urlopen(url, timeout=1.0) as resp:
             return int(resp.status), resp.read()
     except urllib.error.HTTPError as exc:
-        return int(exc.code), exc.read()
+        try:
+            return int(exc.code), exc.read()
+        except (OSError, TimeoutError):  # answered, but the body came too slowly
+            return int(exc.code), b""
     except (OSError, TimeoutError):
         return None
 

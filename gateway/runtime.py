@@ -23,6 +23,7 @@ __all__ = ["Startup", "STARTING_KERNELS"]
 log = logging.getLogger(__name__)
 
 STARTING_KERNELS = "starting: compiling kernels (first start only)"
+_REST_FIRST_S = 30.0  # a cold start waits at most this long for REST before compiling
 
 
 class Startup:
@@ -56,6 +57,7 @@ class Startup:
         self._thread: threading.Thread | None = None
         self._done = threading.Event()
         self.compiling = False  # child processes are filling a cold kernel cache
+        self._served = threading.Event()  # the REST side is up (or nobody waits for it)
 
     def start(self) -> None:
         """Begin building on the starter thread (once; entering starts it if this did not)."""
@@ -82,14 +84,16 @@ class Startup:
         with self._lock:
             self._on_ready, self._on_failed = on_ready, on_failed
             gateway, error = self.gateway, self.error
+        self._served.set()
         if gateway is not None and on_ready is not None:
             on_ready(gateway)
         elif error is not None and on_failed is not None:
             on_failed(error)
 
     def wait_running(self, timeout: float) -> bool:
-        """Wait up to `timeout` s for the gateway to run; give up at once when the kernel
-        cache is cold (compiling takes tens of seconds) or the build failed."""
+        """Wait up to `timeout` s for the gateway to run; give up as soon as the kernel cache
+        turns out cold (compiling takes tens of seconds, and starts only once the REST side
+        is up: `notify` or entering says so) or the build failed."""
         deadline = time.monotonic() + timeout
         while not self._done.is_set() and not self.compiling:
             if time.monotonic() >= deadline:
@@ -98,6 +102,7 @@ class Startup:
         return self.gateway is not None
 
     def __enter__(self) -> Startup:
+        self._served.set()
         self.start()
         return self
 
@@ -144,6 +149,8 @@ class Startup:
         try:
             lever = tuple(float(x) for x in make_calibration(self.settings).lever_arm_m)
             self.compiling = cold = bool(cold_groups(self.settings))
+            if cold:  # REST first: the compiling children would take both cores from it
+                self._served.wait(_REST_FIRST_S)
             fill_cold_cache(
                 self.settings, (lever[0], lever[1], lever[2]), meanwhile=_import_the_rest
             )
