@@ -4,8 +4,10 @@ A cold start (an empty numba cache: first run after an install) spends tens of s
 importing the estimator and compiling its kernels. :class:`Startup` does all of that on a
 starter thread while the REST server is already up; until the gateway is running,
 ``phase`` says what it waits for (``/health`` answers 503 with it) and the log says the same.
-Entered by FastAPI's lifespan (or a test); leaving it stops the gateway, or, while it is still
-being built, abandons the build and stops it as soon as it is done.
+Entered by FastAPI's lifespan (or a test); ``stabplat run`` starts it earlier, before it imports
+the REST side, so that a warm start's gateway is not queued behind those imports. Leaving it
+stops the gateway, or, while it is still being built, abandons the build and stops it as soon
+as it is done.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ class Startup:
     ``gateway`` is None until it runs; ``phase`` is a one-line reason while it is not (None
     once running); ``error`` holds what stopped the build. ``on_ready(gateway)`` runs on the
     starter thread once the gateway is entered; ``on_failed(exc)`` when the build failed
-    (``stabplat run`` stops the server then, so a service manager sees the failure).
+    (``stabplat run`` stops the server then, so a service manager sees the failure). Given
+    later with :meth:`notify`, one whose event already happened runs in ``notify``.
     """
 
     def __init__(
