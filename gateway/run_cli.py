@@ -27,7 +27,6 @@ __all__ = ["register", "cli_overrides", "run", "STOP_WITHIN_S"]
 
 STOP_WITHIN_S = 2.5  # a requested stop ends the process within this (seconds)
 GRACEFUL_S = 1  # of which open requests may take this long (uvicorn takes whole seconds)
-GATEWAY_FIRST_S = 2.5  # REST waits this long at most for a gateway whose kernels are cached
 
 
 def register(subparsers: Any) -> None:
@@ -410,16 +409,6 @@ def run(args: argparse.Namespace) -> int:
             sec.gateway_subject,
         )
 
-    # The gateway first, REST after: with a warm kernel cache the gateway runs within a second
-    # or two and the REST side's imports follow (REST still answers within 5 s); with a cold
-    # one it waits for child processes to compile, and REST comes up at once (503 meanwhile).
-    from gateway.runtime import Startup
-    from gateway.service import Gateway
-
-    startup = Startup(settings, Gateway)
-    startup.start()
-    startup.wait_running(GATEWAY_FIRST_S)
-
     import uvicorn
 
     from gateway.api import create_app
@@ -441,7 +430,7 @@ def run(args: argparse.Namespace) -> int:
         for server in servers:
             server.should_exit = True
 
-    app = create_app(settings, on_start_failed=start_failed, sinks=sinks, startup=startup)
+    app = create_app(settings, on_start_failed=start_failed, sinks=sinks)
     host, port = settings.http.host, settings.http.port
     shown = f"[{host}]" if ":" in host else host
     tls = uvicorn_tls(settings)
@@ -472,7 +461,8 @@ def run(args: argparse.Namespace) -> int:
     server = _server_class()(config)
     servers.append(server)
     server.run()  # the lifespan opens and closes the gateway
-    if startup.error is not None:
+    startup = app.state.startup
+    if startup is not None and startup.error is not None:
         _say(f"the gateway did not start: {startup.error}")
         _exit_now(1)
     # Not started and not asked to stop: the start-up failed (uvicorn said why, in one line).

@@ -42,11 +42,9 @@ def create_app(
     gateway_factory: Callable[[GatewaySettings], Gateway] = Gateway,
     on_start_failed: Callable[[BaseException], None] | None = None,
     sinks: Sequence[Callable[[Gateway], AbstractContextManager[Any]]] = (),
-    startup: Startup | None = None,
 ) -> FastAPI:
     """The app; ``gateway_factory`` builds the gateway when the server starts (on a thread of
-    its own: ``on_start_failed(exc)`` hears when that fails), or ``startup``, already started
-    (``stabplat run`` starts the gateway before the REST side), is the one it serves.
+    its own: ``on_start_failed(exc)`` hears when that fails).
 
     Each of ``sinks`` (MCAP, Foxglove) is entered with the running gateway and closed before it.
     """
@@ -54,10 +52,10 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         # Built on a thread of its own (gateway.runtime): REST answers while kernels compile.
-        builder = startup if startup is not None else Startup(settings, gateway_factory)
-        builder.notify(on_ready=_publish_to(app, sinks), on_failed=on_start_failed)
-        with builder as startup_:
-            app.state.startup = startup_
+        with Startup(
+            settings, gateway_factory, on_ready=_publish_to(app, sinks), on_failed=on_start_failed
+        ) as startup:
+            app.state.startup = startup
             app.state.token = settings.http.token
             yield
             app.state.gateway = None
