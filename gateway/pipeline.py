@@ -30,10 +30,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gateway import _kernels
-from gateway._kernels import FrameCalibrator, unpack_telemetry
+from gateway._kernels import FrameCalibrator
 from gateway.timesync import ClockEstimate, TickClock, TickUnwrapper
 from gateway.transports import Link
-from protocol import Decoder, raw
+from protocol import raw
 from protocol.calibration import Calibration
 from protocol.messages import (
     Ack,
@@ -55,6 +55,7 @@ __all__ = [
     "EstimatorLike",
     "EstimateLike",
     "RateWindow",
+    "warm_up_estimator",
     "warm_up_kernels",
 ]
 
@@ -362,8 +363,8 @@ class Pipeline:
         on_status: Callable[[Status], None] | None = None,
     ) -> None:
         self.link = link
-        # the jitted twin of the numpy unpacker; board -> host types only (docs/protocol.md §5)
-        self.decoder = Decoder(unpack=unpack_telemetry, receiver="host")
+        # compiled run check and unpacker; board -> host types only (docs/protocol.md §5)
+        self.decoder = _kernels.host_decoder()
         self.calibration = calibration
         self._calibrate = FrameCalibrator(calibration)
         self._estimator_factory = estimator_factory
@@ -687,6 +688,14 @@ def warm_up_kernels(
     empty numba cache this takes about 10 s; from the cache, well under one. The container
     image runs it at build time (docker/Dockerfile)."""
     _kernels.warm_up()
+    warm_up_estimator(estimator_factory, rate_hz)
+
+
+def warm_up_estimator(
+    estimator_factory: Callable[[float], EstimatorLike], rate_hz: float = 5000.0
+) -> None:
+    """The estimator's part of :func:`warm_up_kernels` (a kernel-cache child compiles only
+    these, the gateway's own kernels being another child's)."""
     n = int(rate_hz) + 51
     t = np.arange(1, n + 1) / rate_hz
     acc = np.tile([0.0, 0.0, 0.0, 0.0, 9.81, 9.81], (n, 1))

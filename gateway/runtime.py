@@ -122,11 +122,21 @@ class Startup:
         from gateway.kernel_cache import fill_cold_cache
         from gateway.service import make_calibration
 
+        started = time.monotonic()
         try:
             lever = tuple(float(x) for x in make_calibration(self.settings).lever_arm_m)
-            fill_cold_cache(self.settings, (lever[0], lever[1], lever[2]))
+            cold = fill_cold_cache(
+                self.settings, (lever[0], lever[1], lever[2]), meanwhile=_import_the_rest
+            )
         except Exception:  # an optimisation: the gateway compiles in-process if this fails
             log.exception("filling the kernel cache in child processes failed")
+            cold = []
+        log.info(
+            "kernel cache %s, estimator imported: %.1f s after launch (%.1f s)",
+            f"filled for {', '.join(cold)}" if cold else "ready",
+            time.monotonic() - self.launched_mono,
+            time.monotonic() - started,
+        )
 
     def wait(self, timeout: float | None = None) -> Any:
         """Block until the build ended; the gateway, or None (failed, or not yet)."""
@@ -146,6 +156,18 @@ class Startup:
 
     def __repr__(self) -> str:
         return f"Startup(phase={self.phase!r}, ready_s={self.ready_s})"
+
+
+def _import_the_rest() -> None:
+    """Import what the gateway imports only when it is built (the estimator's filters pull in
+    filterpy and scipy): while the kernel cache is filled in child processes, or at once."""
+    started = time.monotonic()
+    try:
+        import estimator.api  # noqa: F401
+        import simulator  # noqa: F401
+    except Exception:  # the build imports them again and reports what fails
+        log.debug("importing the estimator early failed", exc_info=True)
+    log.debug("estimator and simulator imported in %.1f s", time.monotonic() - started)
 
 
 class _FirstAttitude:
