@@ -13,6 +13,7 @@ from protocol.errors import CalibrationError, EncodeError, ProtocolError
 from protocol.framing import Decoder, DecoderStats, Encoder, encode_frame
 from protocol.messages import (
     DRIFT_LIMIT_RAD_S,
+    GYRO_CORRECTION_LIMIT,
     PROTOCOL_REVISION,
     SAMPLE_DTYPE,
     Ack,
@@ -25,6 +26,7 @@ from protocol.messages import (
     DriftCorrection,
     Fault,
     GetParam,
+    GyroCalibration,
     Heartbeat,
     Message,
     ModeAction,
@@ -61,6 +63,7 @@ __all__ = [
     "CRC_CHECK_VALUE",
     "DEFAULT_LEVER_ARM_M",
     "DRIFT_LIMIT_RAD_S",
+    "GYRO_CORRECTION_LIMIT",
     "MAX_BATCH",
     "MAX_FRAME",
     "MAX_PAYLOAD",
@@ -85,6 +88,7 @@ __all__ = [
     "Encoder",
     "Fault",
     "GetParam",
+    "GyroCalibration",
     "Heartbeat",
     "LinkBudget",
     "Message",

@@ -20,6 +20,7 @@ from protocol.params import Param
 __all__ = [
     "DRIFT_LIMIT_RAD_S",
     "FAULT_DEFINED_MASK",
+    "GYRO_CORRECTION_LIMIT",
     "PROTOCOL_REVISION",
     "SAMPLE_DTYPE",
     "STATUS_BATCH_MASK",
@@ -38,6 +39,7 @@ __all__ = [
     "DriftCorrection",
     "Fault",
     "GetParam",
+    "GyroCalibration",
     "Heartbeat",
     "Message",
     "ModeAction",
@@ -75,6 +77,7 @@ class MsgType(IntEnum):
     DRIFT_CORRECTION = 0x85
     MODE_COMMAND = 0x86
     ATTITUDE_REFERENCE = 0x87
+    GYRO_CALIBRATION = 0x88
 
 
 class BoardMode(IntEnum):
@@ -354,6 +357,21 @@ class AttitudeReference:
     seq: int = 0
 
 
+GYRO_CORRECTION_LIMIT = 0.03  # |element| of the scale/misalignment correction (§8.8)
+
+
+@dataclass(frozen=True, slots=True)
+class GyroCalibration:
+    """The host's estimate of the gyros' residual scale and misalignment after the nominal
+    calibration: ``correction`` (9,) the matrix δM row-major, dimensionless (1e-6
+    resolution), with measured rate = (I + δM) · true rate + drift. The board turns its rates
+    by (I + δM)⁻¹ after removing the drift; each command replaces the last, all zeros remove
+    it (docs/protocol.md §8.8)."""
+
+    correction: tuple[float, float, float, float, float, float, float, float, float]
+    seq: int = 0
+
+
 class ModeAction(IntEnum):
     ARM = 1
     DISARM = 2
@@ -382,5 +400,6 @@ class Rejected:
 BoardToHost: TypeAlias = Telemetry | Status | Ack | ParamReport
 Command: TypeAlias = (
     Setpoint | SetParam | GetParam | Heartbeat | DriftCorrection | ModeCommand | AttitudeReference
+    | GyroCalibration
 )
 Message: TypeAlias = BoardToHost | Command | Rejected

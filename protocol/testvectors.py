@@ -37,6 +37,7 @@ from protocol.messages import (
     DriftCorrection,
     Fault,
     GetParam,
+    GyroCalibration,
     Heartbeat,
     Message,
     ModeAction,
@@ -69,7 +70,7 @@ MESSAGE_CLASSES: dict[str, type] = {
     cls.__name__: cls
     for cls in (
         Telemetry, Status, Ack, ParamReport, Setpoint, SetParam, GetParam, Heartbeat,
-        DriftCorrection, ModeCommand, AttitudeReference,
+        DriftCorrection, ModeCommand, AttitudeReference, GyroCalibration,
     )
 }  # fmt: skip
 
@@ -85,6 +86,7 @@ _FILE_NAMES: dict[type, str] = {
     DriftCorrection: "drift_correction",
     ModeCommand: "mode_command",
     AttitudeReference: "attitude_reference",
+    GyroCalibration: "gyro_calibration",
 }
 
 
@@ -174,6 +176,7 @@ _CONVERTERS: dict[type, dict[str, Callable[[Any], Any]]] = {
     DriftCorrection: {"drift": tuple},
     ModeCommand: {"action": ModeAction},
     AttitudeReference: {"q": tuple},
+    GyroCalibration: {"correction": tuple},
 }
 
 
@@ -302,6 +305,16 @@ def _cases() -> Iterator[tuple[str, int, Message]]:
                   0.9005897985202398)),
             tilt_only=True,
         )
+    )
+
+
+    # δM row-major in ppm steps (what decoding gives): scale errors on the diagonal,
+    # misalignments off it, one element at each end of the i16 range
+    yield "a unit's scale and misalignment", 14, GyroCalibration(
+        (-0.0032, -0.00266, -0.0011, -0.0003, 0.00196, 0.00103, 0.00102, -0.00054, -0.00197)
+    )
+    yield "nominal again (all zeros), then the range's ends", 15, GyroCalibration(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.03, -0.03)
     )
 
 

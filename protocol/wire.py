@@ -32,6 +32,7 @@ from protocol.messages import (
     DriftCorrection,
     Fault,
     GetParam,
+    GyroCalibration,
     Heartbeat,
     Message,
     ModeAction,
@@ -267,6 +268,7 @@ _DRIFT = struct.Struct("<iii")
 _MODE = struct.Struct("<B")
 _REFERENCE = struct.Struct("<IiiiiB")
 _TILT_ONLY_BIT = 0x01
+_GYRO_CALIBRATION = struct.Struct("<9h")
 
 MICRO = 1e6  # setpoint targets: 1 µrad, 1 µrad/s
 NANO = 1e9  # drift: 1 nrad/s
@@ -284,6 +286,7 @@ PAYLOAD_SIZE: dict[MsgType, int] = {
     MsgType.DRIFT_CORRECTION: _DRIFT.size,  # 12
     MsgType.MODE_COMMAND: _MODE.size,  # 1
     MsgType.ATTITUDE_REFERENCE: _REFERENCE.size,  # 21
+    MsgType.GYRO_CALIBRATION: _GYRO_CALIBRATION.size,  # 18
 }
 
 
@@ -306,6 +309,9 @@ PAYLOAD_FIELDS: dict[MsgType, tuple[struct.Struct, tuple[str, ...]]] = {
     MsgType.DRIFT_CORRECTION: (_DRIFT, ("drift[0]", "drift[1]", "drift[2]")),
     MsgType.MODE_COMMAND: (_MODE, ("action",)),
     MsgType.ATTITUDE_REFERENCE: (_REFERENCE, ("ticks", "q[0]", "q[1]", "q[2]", "q[3]", "flags")),
+    MsgType.GYRO_CALIBRATION: (
+        _GYRO_CALIBRATION, tuple(f"correction[{i}]" for i in range(9))
+    ),
 }  # fmt: skip
 
 
@@ -510,6 +516,20 @@ def _decode_reference(p: bytes, seq: int) -> AttitudeReference:
     return AttitudeReference(ticks=ticks, q=q, tilt_only=bool(flags & _TILT_ONLY_BIT), seq=seq)
 
 
+def _encode_gyro_calibration(m: GyroCalibration) -> bytes:
+    if len(m.correction) != 9:
+        raise EncodeError("the gyro calibration needs 9 elements (δM row-major)")
+    values = [_fixed(c, MICRO, "gyro correction") for c in m.correction]
+    if any(not -0x8000 <= v <= 0x7FFF for v in values):
+        raise EncodeError("a gyro correction element is outside the i16 range (±0.032767)")
+    return _GYRO_CALIBRATION.pack(*values)
+
+
+def _decode_gyro_calibration(p: bytes, seq: int) -> GyroCalibration:
+    values = tuple(c / MICRO for c in _GYRO_CALIBRATION.unpack(p))
+    return GyroCalibration(correction=values, seq=seq)  # type: ignore[arg-type]
+
+
 _ENCODERS: dict[type, tuple[MsgType, Callable[[Any], bytes]]] = {
     Telemetry: (MsgType.TELEMETRY, _encode_telemetry),
     Status: (MsgType.STATUS, _encode_status),
@@ -522,6 +542,7 @@ _ENCODERS: dict[type, tuple[MsgType, Callable[[Any], bytes]]] = {
     DriftCorrection: (MsgType.DRIFT_CORRECTION, _encode_drift),
     ModeCommand: (MsgType.MODE_COMMAND, _encode_mode),
     AttitudeReference: (MsgType.ATTITUDE_REFERENCE, _encode_reference),
+    GyroCalibration: (MsgType.GYRO_CALIBRATION, _encode_gyro_calibration),
 }
 
 # Decoders of the fixed-size payloads, by type byte (telemetry is decoded in bulk).
@@ -536,6 +557,7 @@ PAYLOAD_DECODERS: dict[int, Callable[[bytes, int], Message]] = {
     MsgType.DRIFT_CORRECTION: _decode_drift,
     MsgType.MODE_COMMAND: _decode_mode,
     MsgType.ATTITUDE_REFERENCE: _decode_reference,
+    MsgType.GYRO_CALIBRATION: _decode_gyro_calibration,
 }
 
 

@@ -103,6 +103,10 @@ static void write_message(void *context, const sp_message *m)
             emit_signed(s, (long)m->u.attitude_reference.q[j]);
         emit(s, " %lu", m->u.attitude_reference.flags, 0, 0);
         break;
+    case SP_GYRO_CALIBRATION:
+        for (j = 0; j < 9; j++)
+            emit_signed(s, (long)m->u.gyro_calibration.correction[j]);
+        break;
     default:
         break;
     }
@@ -271,6 +275,12 @@ size_t sp_test_encode(unsigned type, unsigned seq, const long long *v, size_t nv
         for (i = 0; i < 4; i++)
             m.u.attitude_reference.q[i] = (int32_t)v[1 + i];
         m.u.attitude_reference.flags = (uint16_t)v[5];
+        break;
+    case SP_GYRO_CALIBRATION:
+        if (nv != 9)
+            return 0;
+        for (i = 0; i < 9; i++)
+            m.u.gyro_calibration.correction[i] = (int16_t)v[i];
         break;
     default:
         return 0;

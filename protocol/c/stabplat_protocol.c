@@ -317,6 +317,23 @@ static size_t encode_attitude_reference(const sp_message *m, sp_octet *p)
     return 21;
 }
 
+static int decode_gyro_calibration(const sp_octet *p, size_t len, sp_message *m)
+{
+    size_t i;
+    (void)len;
+    for (i = 0; i < 9; i++)
+        m->u.gyro_calibration.correction[i] = (int16_t)get_i16(p + 2 * i);
+    return 0;
+}
+
+static size_t encode_gyro_calibration(const sp_message *m, sp_octet *p)
+{
+    size_t i;
+    for (i = 0; i < 9; i++)
+        put_u16(p + 2 * i, (uint32_t)(uint16_t)m->u.gyro_calibration.correction[i]);
+    return 18;
+}
+
 /* The message table (§6): type, payload length (0: variable, checked by decode), codecs. */
 typedef struct {
     uint16_t type;
@@ -337,6 +354,7 @@ static const sp_message_desc sp_messages[] = {
     {SP_DRIFT_CORRECTION, 12, decode_drift, encode_drift},
     {SP_MODE_COMMAND, 1, decode_mode_command, encode_mode_command},
     {SP_ATTITUDE_REFERENCE, 21, decode_attitude_reference, encode_attitude_reference},
+    {SP_GYRO_CALIBRATION, 18, decode_gyro_calibration, encode_gyro_calibration},
 };
 
 static const sp_message_desc *find_message(uint32_t type)

@@ -41,7 +41,8 @@ typedef unsigned char sp_octet;
 enum sp_type {
     SP_TELEMETRY = 0x01, SP_STATUS = 0x02, SP_ACK = 0x03, SP_PARAM_REPORT = 0x04,
     SP_SETPOINT = 0x81, SP_SET_PARAM = 0x82, SP_GET_PARAM = 0x83, SP_HEARTBEAT = 0x84,
-    SP_DRIFT_CORRECTION = 0x85, SP_MODE_COMMAND = 0x86, SP_ATTITUDE_REFERENCE = 0x87
+    SP_DRIFT_CORRECTION = 0x85, SP_MODE_COMMAND = 0x86, SP_ATTITUDE_REFERENCE = 0x87,
+    SP_GYRO_CALIBRATION = 0x88
 };
 
 enum sp_nack_reason {
@@ -89,6 +90,8 @@ typedef struct { int32_t drift[3]; } sp_drift_correction;
 typedef struct { uint16_t action; } sp_mode_command;
 /* q: w x y z in units of 2^-30; flags: bit 0 TILT_ONLY (bits 1..7 must be 0, §8.7) */
 typedef struct { uint32_t ticks; int32_t q[4]; uint16_t flags; } sp_attitude_reference;
+/* correction: δM row-major in units of 1e-6 (§8.8) */
+typedef struct { int16_t correction[9]; } sp_gyro_calibration;
 
 typedef struct {
     uint16_t type;     /* the frame's type byte */
@@ -105,6 +108,7 @@ typedef struct {
         sp_drift_correction drift_correction;
         sp_mode_command mode_command;
         sp_attitude_reference attitude_reference;
+        sp_gyro_calibration gyro_calibration;
     } u;
 } sp_message;
 

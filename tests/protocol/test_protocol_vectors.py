@@ -37,7 +37,7 @@ def test_crc_check_value() -> None:
 
 def test_every_message_type_has_a_vector_file() -> None:
     types = {tv.load(name)["type"] for name in tv.names()}
-    assert len(types) == len(tv.MESSAGE_CLASSES) == 11
+    assert len(types) == len(tv.MESSAGE_CLASSES) == 12
 
 
 @pytest.mark.parametrize(("name", "case"), CASES)
