@@ -10,11 +10,15 @@ attitude from `--from` s (default 60) on, skipping the first second after each s
 
     pointing.<scenario> tilt_rms_deg=N tilt_max_deg=N azimuth_rms_deg=N growth_deg_per_h=N \
         open_loop_tilt_rms_deg=M            (one line)
-    pointing.<scenario>.estimator tilt_rms_deg=E azimuth_rms_deg=A closed_over_estimator=R
+    pointing.<scenario>.estimator tilt_rms_deg=E azimuth_rms_deg=A growth_deg_per_h=G \
+        closed_over_estimator=R
 
-growth_deg_per_h is the least-squares slope of the closed-loop tilt error. The second line is
-the estimator's own error on the closed-loop run, so the goal (closed-loop tilt RMS within
-1.2x the estimator's, growth below 0.1 deg/h) can be checked from the output.
+The tilt is scored at every sample (5 kHz), so the board's cycle between two attitude
+references counts uniformly. growth_deg_per_h is the least-squares slope of the closed-loop
+tilt error. The second line is the estimator's own error on the closed-loop run, with the
+slope of its own tilt error, so the goal (closed-loop tilt RMS within 1.2x the estimator's,
+growth below 0.1 deg/h) can be checked from the output, and a closed-loop growth that only
+follows the estimator's own slow wander can be told from one the feedback adds.
 """
 
 from __future__ import annotations
@@ -74,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"pointing.{scenario}.estimator tilt_rms_deg={closed.estimator_tilt_rms_deg:.4f} "
             f"azimuth_rms_deg={closed.estimator_azimuth_rms_deg:.4f} "
+            f"growth_deg_per_h={closed.estimator_growth_deg_per_h:.4f} "
             f"closed_over_estimator={ratio:.3f}",
             flush=True,
         )

@@ -1,11 +1,13 @@
 """What the gateway feeds back to the board from its estimate, and when it trusts it.
 
-Two commands close the paper's loop (gyro drift estimated with the accelerometers, the result
+Three commands close the paper's loop (gyro drift estimated with the accelerometers, the result
 fed to the servo): DRIFT_CORRECTION, the estimated gyro drift that the board removes from its
-rates, and ATTITUDE_REFERENCE, the fused attitude of one past sample that re-anchors the
-board's own gyro-integrated attitude (docs/protocol.md §8.5, §8.7). Both are built here, as
-pure functions of one estimated block, and only from an estimate that passes the gate of
-:class:`FeedbackGate` (docs/gateway.md, "Pointing feedback"). Nothing here sends or blocks.
+rates; GYRO_CALIBRATION, the estimated gyro scale and misalignment that the board's rates are
+turned by; and ATTITUDE_REFERENCE, the fused attitude of one past sample that re-anchors the
+board's own gyro-integrated attitude (docs/protocol.md §8.5, §8.7, §8.8). All are built here,
+as pure functions of one estimated block or of the estimator's calibration, and only from an
+estimate that passes the gate of :class:`FeedbackGate` (docs/gateway.md, "Pointing
+feedback"). Nothing here sends or blocks.
 """
 
 from __future__ import annotations
@@ -17,9 +19,21 @@ from typing import Any
 import numpy as np
 
 from protocol import raw
-from protocol.messages import DRIFT_LIMIT_RAD_S, AttitudeReference, DriftCorrection
+from protocol.messages import (
+    DRIFT_LIMIT_RAD_S,
+    GYRO_CORRECTION_LIMIT,
+    AttitudeReference,
+    DriftCorrection,
+    GyroCalibration,
+)
 
-__all__ = ["FeedbackGate", "attitude_reference", "drift_correction", "frame_end_ticks"]
+__all__ = [
+    "FeedbackGate",
+    "attitude_reference",
+    "drift_correction",
+    "frame_end_ticks",
+    "gyro_calibration",
+]
 
 _DEG = math.pi / 180.0
 
@@ -33,12 +47,16 @@ class FeedbackGate:
     most ``max_drift_sigma_dps`` and its value within ``max_drift_dps`` (a plausibility
     bound: the gyro's turn-on bias is 0.05 °/s 1-σ) and the wire's ±0.05 rad/s; an estimator
     that reports no drift σ never has its drift sent. The attitude also needs the roll and
-    pitch 1-σ at most ``max_tilt_sigma_deg``.
+    pitch 1-σ at most ``max_tilt_sigma_deg``. An element of the gyro scale/misalignment
+    estimate needs its 1-σ at most ``max_gyro_scale_sigma`` (against the prior's 1e-3 for a
+    misalignment and 5e-3 for a scale error) and its value within ``max_gyro_scale``.
     """
 
     max_tilt_sigma_deg: float = 5.0
     max_drift_sigma_dps: float = 0.01
     max_drift_dps: float = 1.0
+    max_gyro_scale_sigma: float = 0.9e-3
+    max_gyro_scale: float = 0.02
 
     def estimator_ready(self, state: str) -> bool:
         return state == "running"
@@ -114,3 +132,38 @@ def attitude_reference(
         q=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
         tilt_only=tilt_only,
     )
+
+
+def gyro_calibration(
+    scale_misalignment: Any,
+    sigma: Any,
+    state: str,
+    gate: FeedbackGate,
+    previous: tuple[float, ...] | None = None,
+) -> GyroCalibration | None:
+    """The gyro scale/misalignment δM to send, or None when no element is trusted.
+
+    ``scale_misalignment (3, 3)`` the estimator's δM and ``sigma (3, 3)`` its 1-σ per
+    element (``estimator.gyro_scale_misalignment``, ``.gyro_scale_sigma``). As for the drift,
+    per element: one whose σ is within the gate and whose value is plausible is the
+    estimate's, any other keeps ``previous`` (the last sent, i.e. the board's; zero at
+    first). So on a platform that never turns (δM unobservable) nothing is ever sent, and on
+    a turntable only the column of the table's axis is. None: the estimator not running, no
+    calibration estimate (another estimator), or nothing trusted.
+    """
+    if not gate.estimator_ready(state) or scale_misalignment is None or sigma is None:
+        return None
+    dm = np.asarray(scale_misalignment, dtype=np.float64).reshape(-1)
+    sd = np.asarray(sigma, dtype=np.float64).reshape(-1)
+    if dm.shape != (9,) or sd.shape != (9,):
+        return None
+    bound = min(gate.max_gyro_scale, GYRO_CORRECTION_LIMIT)
+    trusted = (
+        np.isfinite(dm) & np.isfinite(sd) & (sd <= gate.max_gyro_scale_sigma)
+        & (np.abs(dm) <= bound)
+    )
+    if not np.any(trusted):
+        return None
+    base = np.zeros(9) if previous is None else np.asarray(previous, dtype=np.float64)
+    out = np.where(trusted, dm, base)
+    return GyroCalibration(correction=tuple(float(v) for v in out))  # type: ignore[arg-type]

@@ -25,7 +25,7 @@ from estimator import make_estimator
 from estimator import quaternion as quat
 from estimator.tilt import tilt_angle
 from gateway._kernels import FrameCalibrator
-from gateway.feedback import FeedbackGate, attitude_reference, drift_correction
+from gateway.feedback import FeedbackGate, attitude_reference, drift_correction, gyro_calibration
 from gateway.timesync import TickUnwrapper
 from protocol import (
     Ack,
@@ -62,7 +62,8 @@ SETTLE_S = 1.0  # after a setpoint change, samples are not scored until the slew
 
 @dataclass(frozen=True, slots=True)
 class PointingSummary:
-    """Scores from ``from_s`` on (degrees; growth: slope of the tilt error, deg/h)."""
+    """Scores from ``from_s`` on (degrees; growth: least-squares slope of the tilt error,
+    deg/h; the estimator's, of its own tilt error on the same run and window)."""
 
     tilt_rms_deg: float
     tilt_max_deg: float
@@ -70,18 +71,25 @@ class PointingSummary:
     growth_deg_per_h: float
     estimator_tilt_rms_deg: float
     estimator_azimuth_rms_deg: float
+    estimator_growth_deg_per_h: float = float("nan")
 
 
 @dataclass(slots=True)
 class PointingRun:
-    """One run, one row per host step (the last sample of the step).
+    """One run, one row per host step.
 
-    t_s (M,) board time; tilt_deg (M,) tilt between commanded and true platform attitude;
-    azimuth_deg (M,) commanded minus true azimuth (locked: reference-frame azimuth; followed:
-    gimbal angle); estimator_tilt_deg, estimator_azimuth_deg (M,) the estimator against the
-    same truth; tilt_sigma_deg, azimuth_sigma_deg (M,) its 1-σ (tilt: the roll and pitch σ
-    combined); scored (M,) bool, False while a slew settles. drift_sent: (board time, drift
-    rad/s) of each DRIFT_CORRECTION sent; board_drift_correction: the board's at the end.
+    The tilt columns score **every sample** of the step (the RMS over the step; tilt_max_deg
+    its maximum), so the board's cycle between two attitude references is sampled uniformly,
+    not only at its end; the azimuth columns and the σ are those of the step's last sample.
+    t_s (M,) board time of the last sample; tilt_deg (M,) tilt between commanded and true
+    platform attitude; azimuth_deg (M,) commanded minus true azimuth (locked: reference-frame
+    azimuth; followed: gimbal angle); estimator_tilt_deg, estimator_azimuth_deg (M,) the
+    estimator against the same truth; tilt_sigma_deg, azimuth_sigma_deg (M,) its 1-σ (tilt:
+    the roll and pitch σ combined); scored (M,) bool, False while a slew settles;
+    board_tilt_deg (M,) the board's own attitude estimate against the truth, so tilt_deg
+    splits into the board's error and the servo's. drift_sent: (board time, drift rad/s) of
+    each DRIFT_CORRECTION sent; board_drift_correction, board_gyro_correction (3, 3): the
+    board's at the end.
     """
 
     scenario: str
@@ -94,10 +102,13 @@ class PointingRun:
     tilt_sigma_deg: FloatArray
     azimuth_sigma_deg: FloatArray
     scored: npt.NDArray[np.bool_]
+    board_tilt_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
+    tilt_max_deg: FloatArray = field(default_factory=lambda: np.zeros(0))
     counters: dict[str, int] = field(default_factory=dict)
     faults: int = 0
     drift_sent: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
     board_drift_correction: tuple[float, ...] = ()
+    board_gyro_correction: FloatArray = field(default_factory=lambda: np.eye(3))
 
     def window(self, from_s: float, to_s: float = math.inf) -> npt.NDArray[np.bool_]:
         return self.scored & (self.t_s >= from_s) & (self.t_s < to_s)
@@ -108,7 +119,10 @@ class PointingRun:
             raise ValueError(f"no scored sample after {from_s} s (run of {self.t_s[-1]:.1f} s)")
         tilt, az = self.tilt_deg[w], self.azimuth_deg[w]
         t = self.t_s[w]
-        slope = float(np.polyfit(t, tilt, 1)[0]) if len(t) > 2 else float("nan")
+
+        def slope(y: FloatArray) -> float:
+            ok = np.isfinite(y)
+            return float(np.polyfit(t[ok], y[ok], 1)[0]) if np.sum(ok) > 2 else float("nan")
 
         def rms(x: FloatArray) -> float:
             finite = x[np.isfinite(x)]
@@ -116,12 +130,17 @@ class PointingRun:
 
         return PointingSummary(
             tilt_rms_deg=rms(tilt),
-            tilt_max_deg=float(np.max(tilt)),
+            tilt_max_deg=float(np.max(self.tilt_max_deg[w])),
             azimuth_rms_deg=rms(az),
-            growth_deg_per_h=slope * 3600.0,
+            growth_deg_per_h=slope(tilt) * 3600.0,
             estimator_tilt_rms_deg=rms(self.estimator_tilt_deg[w]),
             estimator_azimuth_rms_deg=rms(self.estimator_azimuth_deg[w]),
+            estimator_growth_deg_per_h=slope(self.estimator_tilt_deg[w]) * 3600.0,
         )
+
+
+def _rms(x: FloatArray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")
 
 
 def _wrap_deg(x: FloatArray | float) -> Any:
@@ -144,6 +163,7 @@ def run_pointing(
     feedback: bool = True,
     send_drift: bool | None = None,
     send_reference: bool | None = None,
+    send_calibration: bool | None = None,
     target_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
     lock: tuple[bool, bool, bool] | None = None,
     rate_hz: float = 5000.0,
@@ -160,10 +180,11 @@ def run_pointing(
 ) -> PointingRun:
     """Hold a lock setpoint on ``scenario`` for ``duration_s`` and score it every host step.
 
-    feedback: send DRIFT_CORRECTION (at ``drift_hz``) and ATTITUDE_REFERENCE (at
-    ``reference_hz``) from trusted estimates; ``send_drift``/``send_reference`` switch one of
-    them alone. realign_at_s: board times at which one ATTITUDE_REFERENCE is sent whatever the
-    schedule (the realign action). reference_azimuth: the references anchor the azimuth too
+    feedback: send DRIFT_CORRECTION and GYRO_CALIBRATION (at ``drift_hz``) and
+    ATTITUDE_REFERENCE (at ``reference_hz``) from trusted estimates;
+    ``send_drift``/``send_calibration``/``send_reference`` switch one of them alone.
+    realign_at_s: board times at which one ATTITUDE_REFERENCE is sent whatever the schedule
+    (the realign action). reference_azimuth: the references anchor the azimuth too
     (the estimator here knows the true initial azimuth); by default they are tilt only, as
     the gateway sends them. estimator_reset_at_s: the estimator is replaced by a fresh one
     then (as the pipeline does on a reconfiguration). The board is armed and the setpoint
@@ -176,14 +197,18 @@ def run_pointing(
 
     send_drift = feedback if send_drift is None else send_drift
     send_reference = feedback if send_reference is None else send_reference
-    if (send_drift or send_reference or realign_at_s) and not estimate:
+    send_calibration = feedback if send_calibration is None else send_calibration
+    if (send_drift or send_reference or send_calibration or realign_at_s) and not estimate:
         raise ValueError("feedback needs the estimator (estimate=True)")
     lock = SCENARIO_LOCKS.get(scenario, (True, True, True)) if lock is None else lock
     gate = gate or FeedbackGate()
     board = Board(scenario, seed=seed, rate_hz=rate_hz, batch=10, **scenario_params)
+    board.record_truth()
     rate = board.rate_hz
     step_n = max(board.batch, round(host_step_s * rate / board.batch) * board.batch)
     n_steps = max(1, math.ceil(duration_s * rate / step_n))
+    # a command due within half a host step goes now (board times are not exact multiples)
+    slack = 0.5 * step_n / rate
     events = make_scenario(scenario, **scenario_params).events(duration_s)
     calibrate = FrameCalibrator(Calibration.nominal())
     unwrap = TickUnwrapper()
@@ -206,18 +231,24 @@ def run_pointing(
 
         est = fresh()
     reset_at = estimator_reset_at_s
-    counters = {"references_sent": 0, "drift_sent": 0, "nacks": 0, "acks": 0, "realigns": 0}
+    counters = {
+        "references_sent": 0, "drift_sent": 0, "calibration_sent": 0, "nacks": 0, "acks": 0,
+        "realigns": 0,
+    }
     pending: list[Command] = [ModeCommand(ModeAction.ARM), _angle_setpoint(target_deg, lock)]
     commanded = np.asarray(target_deg, dtype=np.float64)
     changed_at = 0.0
     next_event = 0
     next_reference = 0.0
     next_drift = 0.0
+    next_calibration = 0.0
     realigns = sorted(realign_at_s)
     rows: dict[str, list[float]] = {
-        k: [] for k in ("t", "tilt", "az", "etilt", "eaz", "stilt", "saz", "scored")
+        k: []
+        for k in ("t", "tilt", "tmax", "az", "etilt", "eaz", "stilt", "saz", "scored", "btilt")
     }
     last_drift: tuple[float, float, float] | None = None
+    last_calibration: tuple[float, ...] | None = None
     drift_log: list[tuple[float, tuple[float, float, float]]] = []
     for heartbeat in range(n_steps):
         t_now = board.time_s
@@ -239,7 +270,7 @@ def run_pointing(
                 frames.append(msg)
             elif isinstance(msg, Ack) and msg.command_type != MsgType.HEARTBEAT:
                 counters["acks" if msg.ok else "nacks"] += 1
-        truth = board.truth()
+        truth = board.take_truth()  # every sample of the step
         q_true = truth["q"]
         t_board = float("nan")
         result = None
@@ -254,33 +285,35 @@ def run_pointing(
                 gyro, acc, _, _ = calibrate(samples)
                 result = est.update(t, gyro, acc)
         # commanded attitude: locked axes in the reference frame, a followed azimuth at its
-        # true gimbal angle (so the tilt compares like with like)
+        # true gimbal angle (so the tilt compares like with like); every sample is scored
         euler_true = quat.to_euler(q_true)
-        cmd = np.radians(commanded)
+        cmd = np.broadcast_to(np.radians(commanded), euler_true.shape).copy()
         if not lock[2]:
-            cmd = np.array([cmd[0], cmd[1], euler_true[2]])
-        q_cmd = quat.from_euler(cmd)
+            cmd[:, 2] = euler_true[:, 2]
+        tilt = np.degrees(tilt_angle(quat.from_euler(cmd), q_true))
         rows["t"].append(t_board)
-        rows["tilt"].append(math.degrees(float(tilt_angle(q_cmd, q_true))))
+        rows["tilt"].append(_rms(tilt))
+        rows["tmax"].append(float(np.max(tilt)))
+        rows["btilt"].append(_rms(np.degrees(tilt_angle(truth["board_q"], q_true))))
         if lock[2]:
-            az_err = float(_wrap_deg(commanded[2] - math.degrees(euler_true[2])))
+            az_err = float(_wrap_deg(commanded[2] - math.degrees(euler_true[-1, 2])))
         else:
-            az_err = float(_wrap_deg(commanded[2] - math.degrees(truth["gimbal_rad"][2])))
+            az_err = float(_wrap_deg(commanded[2] - math.degrees(truth["gimbal_rad"][-1, 2])))
         rows["az"].append(az_err)
         rows["scored"].append(float(t_now - changed_at >= SETTLE_S or changed_at == 0.0))
-        if result is not None and len(result.t):
+        if result is not None and len(result.t) == len(q_true):
             q_est = result.q[-1]
             sig = result.sigma_deg[-1]
-            rows["etilt"].append(math.degrees(float(tilt_angle(q_est, q_true))))
+            rows["etilt"].append(_rms(np.degrees(tilt_angle(result.q, q_true))))
             rows["eaz"].append(
-                float(_wrap_deg(math.degrees(quat.to_euler(q_est)[2] - euler_true[2])))
+                float(_wrap_deg(math.degrees(quat.to_euler(q_est)[2] - euler_true[-1, 2])))
             )
             rows["stilt"].append(float(math.hypot(sig[0], sig[1])))
             rows["saz"].append(float(sig[2]))
             assert est is not None
             state = str(est.state)
             now = t_board
-            if send_drift and now >= next_drift:
+            if send_drift and now >= next_drift - slack:
                 d = drift_correction(
                     result, state, getattr(est, "drift_sigma", None), gate, last_drift
                 )
@@ -290,8 +323,18 @@ def run_pointing(
                     pending.append(d)
                     counters["drift_sent"] += 1
                     next_drift = now + 1.0 / drift_hz
+            if send_calibration and now >= next_calibration - slack:
+                cal = gyro_calibration(
+                    getattr(est, "gyro_scale_misalignment", None),
+                    getattr(est, "gyro_scale_sigma", None), state, gate, last_calibration,
+                )
+                if cal is not None:
+                    last_calibration = cal.correction
+                    pending.append(cal)
+                    counters["calibration_sent"] += 1
+                    next_calibration = now + 1.0 / drift_hz
             realign = bool(realigns) and now >= realigns[0]
-            if (send_reference and now >= next_reference) or realign:
+            if (send_reference and now >= next_reference - slack) or realign:
                 ref = attitude_reference(result, state, gate, tilt_only=not reference_azimuth)
                 if ref is not None:
                     pending.append(ref)
@@ -306,7 +349,7 @@ def run_pointing(
     counters["references_applied"] = board.references_applied
     return PointingRun(
         scenario=scenario,
-        feedback=bool(send_drift or send_reference),
+        feedback=bool(send_drift or send_reference or send_calibration),
         t_s=np.asarray(rows["t"]),
         tilt_deg=np.asarray(rows["tilt"]),
         azimuth_deg=np.asarray(rows["az"]),
@@ -315,8 +358,11 @@ def run_pointing(
         tilt_sigma_deg=np.asarray(rows["stilt"]),
         azimuth_sigma_deg=np.asarray(rows["saz"]),
         scored=np.asarray(rows["scored"]) > 0.5,
+        board_tilt_deg=np.asarray(rows["btilt"]),
+        tilt_max_deg=np.asarray(rows["tmax"]),
         counters=counters,
         faults=int(board.faults),
         drift_sent=drift_log,
         board_drift_correction=tuple(float(x) for x in board.engine.drift_correction),
+        board_gyro_correction=board.engine.gyro_correction.copy(),
     )

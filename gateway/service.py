@@ -27,7 +27,7 @@ from gateway import models as m
 from gateway.commands import CommandOutcome, CommandSender
 from gateway.errors import ConfigError, LinkOpenError, NotReadyError, SetpointLimitError
 from gateway.events import BoardEvents, board_mode_of
-from gateway.feedback import FeedbackGate, attitude_reference, drift_correction
+from gateway.feedback import FeedbackGate, attitude_reference, drift_correction, gyro_calibration
 from gateway.pipeline import Batch, EstimatorLike, Pipeline, QueuedListener
 from gateway.recording import Recorder, is_replay_port, open_replay
 from gateway.security import Refusals
@@ -41,6 +41,7 @@ from protocol.messages import (
     BoardMode,
     DriftCorrection,
     GetParam,
+    GyroCalibration,
     ModeCommand,
     Setpoint,
     Status,
@@ -240,9 +241,13 @@ class Gateway:
         self._drift_next = 0.0
         self._reference_next = 0.0
         self._drift_sent: tuple[float, float, float] | None = None  # what the board holds
+        self._calibration_next = 0.0
+        self._calibration_sent: tuple[float, ...] | None = None  # the board's gyro δM
         self._drift_lock = threading.Lock()
         self.feedback_gate = FeedbackGate()
-        self.feedback_counters = {"drift_sent": 0, "references_sent": 0, "untrusted": 0}
+        self.feedback_counters = {
+            "drift_sent": 0, "references_sent": 0, "calibration_sent": 0, "untrusted": 0
+        }
         self._stack = ExitStack()
         self.started_mono = time.monotonic()
         self._config_lock = threading.Lock()
@@ -329,6 +334,18 @@ class Gateway:
                     self._drift_sent = command.drift
                     self.sender.submit(command, retries=0)
                     self.feedback_counters["drift_sent"] += 1
+        if c.send_gyro_calibration and now >= self._calibration_next:
+            estimator = self.pipeline.estimator
+            calibration = gyro_calibration(
+                getattr(estimator, "gyro_scale_misalignment", None),
+                getattr(estimator, "gyro_scale_sigma", None), state, self.feedback_gate,
+                self._calibration_sent,
+            )
+            self._calibration_next = now + 1.0 / self.settings.publish.drift_hz
+            if calibration is not None:  # none trusted (a platform that never turns): quiet
+                self._calibration_sent = calibration.correction
+                self.sender.submit(calibration, retries=0)
+                self.feedback_counters["calibration_sent"] += 1
         if c.send_attitude_reference and now >= self._reference_next:
             reference = attitude_reference(
                 batch.estimate, state, self.feedback_gate, tilt_only=not c.reference_azimuth
@@ -557,6 +574,9 @@ class Gateway:
                     # Off means the board runs uncorrected again, not on a frozen estimate.
                     self.sender.submit(DriftCorrection(drift=(0.0, 0.0, 0.0)))
                     self._drift_sent = None
+                if self._calibration_sent is not None and not new.commands.send_gyro_calibration:
+                    self.sender.submit(GyroCalibration(correction=(0.0,) * 9))  # nominal again
+                    self._calibration_sent = None
             self.calibration = cal
             if {"estimator", "geometry", "calibration"} & set(patch):
                 self.pipeline.reconfigure(cal, factory)

@@ -210,6 +210,11 @@ class CommandSettings(_Section):
         default=True,
         description="re-anchor the board's attitude on the trusted estimate (AttitudeReference)",
     )
+    send_gyro_calibration: bool = Field(
+        default=True,
+        description="send the trusted gyro scale/misalignment estimate to the board "
+        "(GyroCalibration) at drift_hz",
+    )
     attitude_reference_hz: float = Field(
         default=5.0, gt=0, le=50, description="attitude reference rate to the board"
     )

@@ -231,6 +231,7 @@ def run_block(
     board_earth_enu: npt.NDArray[np.float64],
     gravity: float,
     drift_correction: npt.NDArray[np.float64],
+    gyro_correction: npt.NDArray[np.float64],
     gyro_m: npt.NDArray[np.float64],
     gyro_g: npt.NDArray[np.float64],
     gyro_bias: npt.NDArray[np.float64],
@@ -447,15 +448,20 @@ def run_block(
         out_force[k, 0], out_force[k, 1], out_force[k, 2] = fx, fy, fz
 
         # ---------------- board firmware: the double loop -------------------------------------
-        # gyro codes -> rad/s with the nominal calibration, minus the host's drift correction
-        mx = -drift_correction[0]
-        my = -drift_correction[1]
-        mz = -drift_correction[2]
+        # gyro codes -> rad/s with the nominal calibration, minus the host's drift correction,
+        # then turned by the host's scale/misalignment correction C = (I + δM)⁻¹
+        # (docs/protocol.md §8.5, §8.8; the identity until the host sends one)
+        nx = -drift_correction[0]
+        ny = -drift_correction[1]
+        nz = -drift_correction[2]
         for m in range(3):
             d = g_code[m] - adc_gyro_off[m]
-            mx += fw_gyro_inv[0, m] * d
-            my += fw_gyro_inv[1, m] * d
-            mz += fw_gyro_inv[2, m] * d
+            nx += fw_gyro_inv[0, m] * d
+            ny += fw_gyro_inv[1, m] * d
+            nz += fw_gyro_inv[2, m] * d
+        mx = gyro_correction[0, 0] * nx + gyro_correction[0, 1] * ny + gyro_correction[0, 2] * nz
+        my = gyro_correction[1, 0] * nx + gyro_correction[1, 1] * ny + gyro_correction[1, 2] * nz
+        mz = gyro_correction[2, 0] * nx + gyro_correction[2, 1] * ny + gyro_correction[2, 2] * nz
         bw_, bx_, by_, bz_ = (
             state[S_QEST], state[S_QEST + 1], state[S_QEST + 2], state[S_QEST + 3]
         )

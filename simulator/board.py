@@ -4,9 +4,9 @@
 of docs/protocol.md §9: every host frame with a good CRC gets exactly one Ack (or Nack with a
 reason) before anything it causes; modes and arming follow the mode-rules table; heartbeat loss
 while armed drops the board to the safe mode NEUTRAL and latches Fault.HEARTBEAT_LOST; setpoint
-ttl, parameter table, drift correction, attitude reference (§8.7). Telemetry batches carry
-board ticks and the real 16-bit sequence counter; STATUS goes out at STATUS_RATE_HZ and after
-every mode change.
+ttl, parameter table, drift correction, attitude reference (§8.7), gyro calibration (§8.8).
+Telemetry batches carry board ticks and the real 16-bit sequence counter; STATUS goes out at
+STATUS_RATE_HZ and after every mode change.
 
 The board's clock is its sample count: `step(n)` advances n samples and returns the frames they
 produced. Pacing to the wall clock is the transports' job. The truth (`truth()`) never goes on
@@ -24,6 +24,7 @@ import numpy.typing as npt
 from estimator import quaternion as quat
 from protocol import (
     DRIFT_LIMIT_RAD_S,
+    GYRO_CORRECTION_LIMIT,
     PARAM_SPECS,
     SAMPLE_DTYPE,
     Ack,
@@ -35,6 +36,7 @@ from protocol import (
     Encoder,
     Fault,
     GetParam,
+    GyroCalibration,
     Heartbeat,
     ModeAction,
     ModeCommand,
@@ -111,6 +113,7 @@ _COMMAND_TYPES = {
     DriftCorrection: MsgType.DRIFT_CORRECTION,
     ModeCommand: MsgType.MODE_COMMAND,
     AttitudeReference: MsgType.ATTITUDE_REFERENCE,
+    GyroCalibration: MsgType.GYRO_CALIBRATION,
 }
 _SATURATION_FAULTS = (
     (k.FLAG_GYRO_SAT, Fault.GYRO_SATURATED),
@@ -187,6 +190,7 @@ class Board:
         self._history_next = 0
         self.references_applied = 0
         self._last: Block | None = None
+        self._truth_rows: list[tuple[npt.NDArray[np.float64], ...]] | None = None
         self.commands_received = 0
         # Housekeeping has its own generator, so sensor data stay identical for a seed.
         unit = np.random.default_rng([self.seed, _HOUSEKEEPING_STREAM])
@@ -285,6 +289,8 @@ class Board:
             reason = self._get_param(msg, follow_up)
         elif isinstance(msg, AttitudeReference):
             reason = self._reference(msg)
+        elif isinstance(msg, GyroCalibration):
+            reason = self._gyro_calibration(msg)
         else:  # DriftCorrection
             reason = self._drift(msg)
         self._ack(msg_type, msg.seq, reason)
@@ -410,6 +416,16 @@ class Board:
         self.engine.drift_correction[:] = drift
         return NackReason.OK
 
+    def _gyro_calibration(self, msg: GyroCalibration) -> NackReason:
+        """docs/protocol.md §8.8: rates from now on C · (nominal − drift), C = (I + δM)⁻¹."""
+        dm = np.asarray(msg.correction, dtype=np.float64)
+        if dm.shape != (9,) or not np.all(np.isfinite(dm)):
+            return NackReason.OUT_OF_RANGE
+        if np.any(np.abs(dm) > GYRO_CORRECTION_LIMIT):
+            return NackReason.OUT_OF_RANGE
+        self.engine.gyro_correction[:] = np.linalg.inv(np.eye(3) + dm.reshape(3, 3))
+        return NackReason.OK
+
     def _reference(self, msg: AttitudeReference) -> NackReason:
         """docs/protocol.md §8.7: turn the estimate by δ = q ⊗ q_b(ticks)*, history too."""
         q = np.asarray(msg.q, dtype=np.float64)
@@ -459,6 +475,7 @@ class Board:
         new.state[:] = old.state
         new.ctl[:] = old.ctl
         new.drift_correction[:] = old.drift_correction
+        new.gyro_correction[:] = old.gyro_correction
         new.mode = old.mode
         # The same unit keeps its noise history: continue the old generator instead of
         # replaying the power-up sequence of the seed.
@@ -612,6 +629,8 @@ class Board:
         start_ticks = self.ticks
         blk = self.engine.advance(m)
         self._last = blk
+        if self._truth_rows is not None:
+            self._truth_rows.append((blk.q, blk.gimbal[:, :3], blk.board_q))
         for flag, fault in _SATURATION_FAULTS:
             if (blk.flags & flag).any():
                 self.faults |= fault
@@ -644,6 +663,23 @@ class Board:
         self._fifo_board_q = board_q[full:].copy()
 
     # --- truth -------------------------------------------------------------------------------
+    def record_truth(self, on: bool = True) -> None:
+        """Keep the truth of every sample from now on, for :meth:`take_truth` (scoring)."""
+        self._truth_rows = [] if on else None
+
+    def take_truth(self) -> dict[str, npt.NDArray[np.float64]]:
+        """The truth of every sample since the last call (needs :meth:`record_truth`):
+        q (n, 4) platform -> reference, gimbal_rad (n, 3), board_q (n, 4) the board's own
+        attitude estimate. Never on the wire."""
+        if self._truth_rows is None:
+            raise RuntimeError("record_truth() first")
+        rows, self._truth_rows = self._truth_rows, []
+        if not rows:
+            return {"q": np.zeros((0, 4)), "gimbal_rad": np.zeros((0, 3)),
+                    "board_q": np.zeros((0, 4))}
+        q, gimbal, board_q = (np.concatenate(parts) for parts in zip(*rows, strict=True))
+        return {"q": q, "gimbal_rad": gimbal, "board_q": board_q}
+
     def truth(self) -> dict[str, Any]:
         """The true state at the latest sample (never on the wire): q (4,) platform ->
         reference, euler_rad (roll, pitch, azimuth) in gimbal order, rate (3,) rad/s inertial

@@ -154,6 +154,8 @@ class Engine:
         wn = 2.0 * math.pi * s.observer_bandwidth_hz
         self._obs_k1, self._obs_k2 = 2.0 * 0.9 * wn, wn * wn
         self.drift_correction = np.zeros(3)
+        # the host's (I + δM)⁻¹ (GYRO_CALIBRATION, docs/protocol.md §8.8)
+        self.gyro_correction = np.eye(3)
         self.mode = k.MODE_DISARMED
 
         self.state = np.zeros(k.NSTATE)
@@ -280,9 +282,10 @@ class Engine:
             self.dt, np.ascontiguousarray(q_b), np.ascontiguousarray(w_b),
             np.ascontiguousarray(acc), rnd, self.state, self.plant, self.ctl, self.mode,
             self._earth, self.board_earth, GRAVITY_M_S2, self.drift_correction,
-            g.m, g.g, g.bias, self._gyro_gm, self._gyro_sigma, self._gyro_alpha,
-            self._gyro_range, a.pos, a.axis, a.scale, a.bias, self._acc_sigma, self._acc_alpha,
-            self._acc_range, self._gyro_off, self._gyro_gain, self._fw_gyro_inv,
+            self.gyro_correction, g.m, g.g, g.bias, self._gyro_gm, self._gyro_sigma,
+            self._gyro_alpha, self._gyro_range, a.pos, a.axis, a.scale, a.bias,
+            self._acc_sigma, self._acc_alpha, self._acc_range, self._gyro_off, self._gyro_gain,
+            self._fw_gyro_inv,
             self._acc_off, self._acc_gain, float(self.params.adc.noise_lsb_rms),
             float(raw.ADC_MAX_CODE), raw.ENCODER_RAD_PER_COUNT,
             float(raw.ENCODER_COUNTS_PER_REV), self._obs_k1, self._obs_k2,

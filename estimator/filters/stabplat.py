@@ -322,6 +322,18 @@ class StabplatEstimator(Estimator):
         cov = j @ self.kf.P[_DRIFT_STATES] @ j.T
         return np.sqrt(np.maximum(np.diag(cov), 0.0))
 
+    @property
+    def gyro_scale_misalignment(self) -> FloatArray:
+        """Estimated gyro scale and misalignment error δM ``(3, 3)``: measured rate =
+        (I + δM) · rate + drift (docs/estimator.md; sent to the board as GYRO_CALIBRATION)."""
+        return np.array(self._dm, dtype=np.float64)
+
+    @property
+    def gyro_scale_sigma(self) -> FloatArray:
+        """1-σ ``(3, 3)`` of :attr:`gyro_scale_misalignment`, element by element."""
+        var = np.diag(self.kf.P)[GYRO_SCALE]
+        return np.sqrt(np.maximum(var, 0.0)).reshape(3, 3)
+
     def _corrected(self, f_mean: FloatArray) -> FloatArray:
         """The centre specific force ``(I + Ê)⁻¹ (f − â)`` of a block mean (platform)."""
         return self._acc_corr @ (f_mean - self._acc_bias)
