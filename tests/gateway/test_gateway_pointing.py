@@ -17,7 +17,7 @@ import numpy as np
 import zenoh
 from gateway_helpers import make_settings, serve, wait_for
 
-from gateway.feedback import FeedbackGate
+from gateway.feedback import FeedbackGate, gyro_calibration
 from gateway.pointing import run_pointing
 
 SERVO_MARGIN_DEG = 0.05  # the servo's own share (docs/simulator.md: within 0.03° of its hold)
@@ -41,6 +41,10 @@ def test_in_lock_feedback_holds_the_true_error_at_the_estimators_accuracy_and_of
     summary = closed.summary(FROM_S)
     assert summary.tilt_rms_deg <= GOAL_RATIO * summary.estimator_tilt_rms_deg
     assert closed.counters["nacks"] == 0 and closed.counters["references_applied"] > 100
+    # a platform that never turns: its gyro scale and misalignment are not observable, and
+    # the board keeps the nominal calibration
+    assert closed.counters["calibration_sent"] == 0
+    assert np.array_equal(closed.board_gyro_correction, np.eye(3))
     # off: the same unit drifts away on its gyros, far beyond the estimator's accuracy
     opened = run_pointing("static", seed=1, duration_s=duration, feedback=False, estimate=False)
     early, late = opened.window(FROM_S, 10.0), opened.window(duration - 5.0)
@@ -138,3 +142,26 @@ def test_realign_over_zenoh_is_acked_on_cmd_result(tmp_path: Path) -> None:
             pub.undeclare()
         assert board.references_applied == 1
         assert math.isfinite(gw.stats().publishers["drift-correction"]["references_sent"])
+
+
+def test_only_the_observed_gyro_scale_and_misalignment_elements_are_sent() -> None:
+    gate = FeedbackGate()
+    prior = np.full((3, 3), 1e-3) + np.diag([4e-3] * 3)  # misalignment 1e-3, scale 5e-3
+    dm = np.array([[9e-4, 2e-4, -1.1e-3], [3e-4, -2e-3, 1.0e-3], [1e-4, -5e-4, -2.0e-3]])
+    sigma = prior.copy()
+    sigma[0, 2] = sigma[1, 2] = 0.5e-3  # the column of a turntable's axis has been observed
+    assert gyro_calibration(dm, prior, "running", gate) is None  # nothing observed yet
+    sent = gyro_calibration(dm, sigma, "running", gate)
+    assert sent is not None
+    out = np.reshape(sent.correction, (3, 3))
+    assert out[0, 2] == dm[0, 2] and out[1, 2] == dm[1, 2]
+    assert np.count_nonzero(out) == 2  # every other element keeps the board's (zero)
+    # an unobserved element keeps what was sent before; a reset estimator sends nothing
+    previous = tuple(float(v) for v in np.full(9, 1e-4))
+    again = gyro_calibration(dm, sigma, "running", gate, previous)
+    assert again is not None and np.reshape(again.correction, (3, 3))[0, 0] == 1e-4
+    assert gyro_calibration(dm, sigma, "aligning", gate, previous) is None
+    implausible = dm.copy()
+    implausible[0, 2] = 0.025  # beyond the plausibility bound (2 %)
+    out = np.reshape(gyro_calibration(implausible, sigma, "running", gate).correction, (3, 3))  # type: ignore[union-attr]
+    assert out[0, 2] == 0.0 and out[1, 2] == dm[1, 2]

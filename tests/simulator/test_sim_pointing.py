@@ -1,5 +1,6 @@
 """The board's side of pointing: the TORQUE_LIMIT fault only on real saturation, and the
-ATTITUDE_REFERENCE command (docs/protocol.md §8.7) on the emulated board, through real bytes.
+ATTITUDE_REFERENCE and GYRO_CALIBRATION commands (docs/protocol.md §8.7, §8.8) on the emulated
+board, through real bytes.
 
 Bounds are the ones docs/simulator.md states (firmware steps 6 and 7).
 """
@@ -17,8 +18,10 @@ from protocol import (
     AttitudeReference,
     AxisSetpoint,
     Decoder,
+    DriftCorrection,
     Encoder,
     Fault,
+    GyroCalibration,
     Heartbeat,
     ModeAction,
     ModeCommand,
@@ -160,3 +163,44 @@ def test_a_tilt_only_reference_levels_the_estimate_and_keeps_its_azimuth() -> No
     # and the azimuth moved by no more than the tilt's coupling, not by 40°
     moved = quat.multiply(after, quat.conjugate(before))
     assert abs(math.degrees(quat.to_euler(moved)[2])) < 0.1
+
+
+def _board_tilt_after(seconds: float, calibrate: bool) -> float:
+    """The board's own tilt error (deg) after ``seconds`` on the turntable (300 °/s), its
+    turn-on bias removed by a DRIFT_CORRECTION and, with ``calibrate``, its true scale and
+    misalignment sent as a GYRO_CALIBRATION."""
+    host = Host(Board("turntable", seed=1))
+    gyros = host.board.engine.gyros
+    assert host.send(DriftCorrection(tuple(float(b) for b in gyros.bias))).ok  # type: ignore[arg-type]
+    if calibrate:
+        dm = (gyros.m - np.eye(3)).reshape(-1)
+        assert host.send(GyroCalibration(tuple(float(v) for v in dm))).ok  # type: ignore[arg-type]
+    host.run(seconds)
+    truth = host.board.truth()
+    return math.degrees(float(tilt_angle(truth["board_q"], truth["q"])))
+
+
+def test_a_gyro_calibration_keeps_the_boards_vertical_on_a_fast_turntable() -> None:
+    # 1 mrad of misalignment at 150 °/s tilts the board's vertical by 0.15 °/s; with the
+    # unit's δM the board integrates what the gyros really measured (the Gauss-Markov drift,
+    # 0.005 °/s, and the g-sensitivity remain: a few hundredths of a degree in 8 s)
+    seconds = 8.0  # up the table's steps to 150 °/s
+    nominal = _board_tilt_after(seconds, calibrate=False)
+    calibrated = _board_tilt_after(seconds, calibrate=True)
+    assert nominal > 0.15, nominal
+    assert calibrated < 0.25 * nominal, (calibrated, nominal)
+
+
+def test_a_gyro_calibration_out_of_range_is_refused_and_changes_nothing() -> None:
+    host = _armed()
+    engine = host.board.engine
+    good = (0.001, 0.0, 0.0, 0.0, -0.002, 0.0005, 0.0, 0.0, 0.0)
+    assert host.send(GyroCalibration(good)).ok
+    expected = np.linalg.inv(np.eye(3) + np.reshape(good, (3, 3)))
+    assert np.allclose(engine.gyro_correction, expected, rtol=0, atol=1e-12)
+    too_big = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.031)  # the wire carries it, §8.8 not
+    ack = host.send(GyroCalibration(too_big))
+    assert not ack.ok and ack.reason == NackReason.OUT_OF_RANGE
+    assert np.allclose(engine.gyro_correction, expected, rtol=0, atol=1e-12)
+    assert host.send(GyroCalibration((0.0,) * 9)).ok  # type: ignore[arg-type]
+    assert np.array_equal(engine.gyro_correction, np.eye(3))  # nominal again
