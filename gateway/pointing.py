@@ -301,10 +301,11 @@ def run_pointing(
             az_err = float(_wrap_deg(commanded[2] - math.degrees(truth["gimbal_rad"][-1, 2])))
         rows["az"].append(az_err)
         rows["scored"].append(float(t_now - changed_at >= SETTLE_S or changed_at == 0.0))
-        if result is not None and len(result.t) == len(q_true):
+        if result is not None and len(result.t):
             q_est = result.q[-1]
             sig = result.sigma_deg[-1]
-            rows["etilt"].append(_rms(np.degrees(tilt_angle(result.q, q_true))))
+            n = min(len(result.t), len(q_true))  # the rows of the step's last samples
+            rows["etilt"].append(_rms(np.degrees(tilt_angle(result.q[-n:], q_true[-n:]))))
             rows["eaz"].append(
                 float(_wrap_deg(math.degrees(quat.to_euler(q_est)[2] - euler_true[-1, 2])))
             )
