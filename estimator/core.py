@@ -285,6 +285,17 @@ class Estimator(ABC):
         """1-σ ``(3,)`` rad/s of :attr:`drift` (the prior for methods that do not estimate it)."""
         return np.full(3, float("nan"))
 
+    @property
+    def gyro_scale_misalignment(self) -> FloatArray:
+        """Gyro scale and misalignment error δM ``(3, 3)`` (NaN for methods that do not
+        estimate it: the gateway then sends the board no GYRO_CALIBRATION)."""
+        return np.full((3, 3), float("nan"))
+
+    @property
+    def gyro_scale_sigma(self) -> FloatArray:
+        """1-σ ``(3, 3)`` of :attr:`gyro_scale_misalignment` (NaN where not estimated)."""
+        return np.full((3, 3), float("nan"))
+
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(method={self.method!r}, rate_hz={self.rate_hz:g}, "

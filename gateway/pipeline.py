@@ -85,12 +85,18 @@ class EstimatorLike(Protocol):
     """The streaming estimator contract (docs/architecture.md): ``update`` on each block,
     ``state`` a word for /health (``running``, ``aligning``, ``diverged``, ...),
     ``drift_sigma`` the 1-σ (3,) rad/s of its drift estimate (NaN where the method does not
-    estimate it: the feedback then sends no drift)."""
+    estimate it: the feedback then sends no drift); ``gyro_scale_misalignment`` the (3, 3)
+    gyro scale/misalignment δM and ``gyro_scale_sigma`` its 1-σ (NaN where not estimated:
+    no GYRO_CALIBRATION is sent)."""
 
     @property
     def state(self) -> str: ...
     @property
     def drift_sigma(self) -> NDArray[np.float64]: ...
+    @property
+    def gyro_scale_misalignment(self) -> NDArray[np.float64]: ...
+    @property
+    def gyro_scale_sigma(self) -> NDArray[np.float64]: ...
 
     def update(
         self, t: NDArray[np.float64], gyro: NDArray[np.float64], acc: NDArray[np.float64]

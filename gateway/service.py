@@ -30,7 +30,7 @@ from gateway import models as m
 from gateway.commands import CommandOutcome
 from gateway.errors import ConfigError, NotReadyError, SetpointLimitError
 from gateway.events import board_mode_of
-from gateway.feedback import FeedbackGate, attitude_reference, drift_correction
+from gateway.feedback import FeedbackGate, attitude_reference, drift_correction, gyro_calibration
 from gateway.pipeline import Batch, EstimatorLike, InlineListener
 from gateway.security import Refusals
 from gateway.settings import RUNTIME_SECTIONS, GatewaySettings, persist_sections
@@ -42,6 +42,7 @@ from protocol.messages import (
     BoardMode,
     DriftCorrection,
     GetParam,
+    GyroCalibration,
     ModeCommand,
     Setpoint,
     Status,
@@ -178,9 +179,13 @@ class Gateway:
         self._drift_next = 0.0
         self._reference_next = 0.0
         self._drift_sent: tuple[float, float, float] | None = None  # what the board holds
+        self._calibration_next = 0.0
+        self._calibration_sent: tuple[float, ...] | None = None  # the board's gyro δM
         self._drift_lock = threading.Lock()
         self.feedback_gate = FeedbackGate()
-        self.feedback_counters = {"drift_sent": 0, "references_sent": 0, "untrusted": 0}
+        self.feedback_counters = {
+            "drift_sent": 0, "references_sent": 0, "calibration_sent": 0, "untrusted": 0
+        }
         self._stack = ExitStack()
         self.started_mono = time.monotonic()
         self._config_lock = threading.Lock()
@@ -269,6 +274,17 @@ class Gateway:
                     self._drift_sent = command.drift
                     self.sender.submit(command, retries=0)
                     self.feedback_counters["drift_sent"] += 1
+        if c.send_gyro_calibration and now >= self._calibration_next:
+            estimator = self.pipeline.estimator
+            calibration = gyro_calibration(
+                estimator.gyro_scale_misalignment, estimator.gyro_scale_sigma,
+                str(estimator.state), self.feedback_gate, self._calibration_sent,
+            )
+            self._calibration_next = now + 1.0 / self.settings.publish.drift_hz
+            if calibration is not None:  # none trusted (a platform that never turns): quiet
+                self._calibration_sent = calibration.correction
+                self.sender.submit(calibration, retries=0)
+                self.feedback_counters["calibration_sent"] += 1
         if c.send_attitude_reference and now >= self._reference_next:
             state = str(self.pipeline.estimator.state)
             reference = attitude_reference(
@@ -479,6 +495,9 @@ class Gateway:
                     # Off means the board runs uncorrected again, not on a frozen estimate.
                     self.sender.submit(DriftCorrection(drift=(0.0, 0.0, 0.0)))
                     self._drift_sent = None
+                if self._calibration_sent is not None and not new.commands.send_gyro_calibration:
+                    self.sender.submit(GyroCalibration(correction=(0.0,) * 9))  # nominal again
+                    self._calibration_sent = None
             self.calibration = cal
             if {"estimator", "geometry", "calibration"} & set(patch):
                 self.pipeline.reconfigure(cal, factory)

@@ -138,6 +138,7 @@ class _NaNEstimator:
 
     state = "running"
     drift_sigma = np.full(3, np.nan)
+    gyro_scale_misalignment = gyro_scale_sigma = np.full((3, 3), np.nan)
 
     def update(self, t: Any, gyro: Any, acc: Any) -> Any:
         n = len(t)
@@ -150,6 +151,7 @@ class _NaNEstimator:
 class _RaisingEstimator:
     state = "running"
     drift_sigma = np.full(3, np.nan)
+    gyro_scale_misalignment = gyro_scale_sigma = np.full((3, 3), np.nan)
 
     def update(self, t: Any, gyro: Any, acc: Any) -> Any:
         raise np.linalg.LinAlgError("SVD did not converge")
