@@ -36,6 +36,8 @@ __all__ = ["CommandSender", "CommandOutcome", "CommandCounters"]
 
 log = logging.getLogger(__name__)
 
+UNACKED_LOG_INTERVAL_S = 60.0  # one "no ack" warning per command type per this many seconds
+
 _STOP = object()
 
 
@@ -113,6 +115,8 @@ class CommandSender:
         self.counters = CommandCounters()
         self.last_heartbeat_ack: float | None = None
         self._thread: threading.Thread | None = None
+        # per command type: (monotonic s of the last warning, failures not logged since)
+        self._unacked_log: dict[str, tuple[float, int]] = {}
 
     # --- called from any thread -----------------------------------------------------------
 
@@ -278,6 +282,22 @@ class CommandSender:
             if len(self._heartbeats) > 64:  # unanswered ones: forget the oldest
                 self._heartbeats.pop(next(iter(self._heartbeats)))
 
+    def _warn_unacked(self, pending: _Pending, now: float) -> None:
+        """A WARNING for an unacked command, at most one per command type a minute (the
+        feedback's references go five times a second: a slow host or link would otherwise
+        flood the log); the ones left out are counted into the next warning."""
+        name = type(pending.command).__name__
+        last, quiet = self._unacked_log.get(name, (-float("inf"), 0))
+        if now - last < UNACKED_LOG_INTERVAL_S:
+            self._unacked_log[name] = (last, quiet + 1)
+            return
+        self._unacked_log[name] = (now, 0)
+        more = f" ({quiet} more {name} unacked since the last warning)" if quiet else ""
+        log.warning(
+            "command %s failed: no ack after %d attempts%s", pending.command, pending.attempts,
+            more,
+        )
+
     def _expire(self, now: float) -> None:
         for pending in [p for p in self._pending.values() if p.deadline <= now]:
             if pending.retries_left > 0:
@@ -287,9 +307,7 @@ class CommandSender:
             if pending.seq is not None:
                 self._pending.pop(pending.seq, None)
             self.counters.failed += 1
-            log.warning(
-                "command %s failed: no ack after %d attempts", pending.command, pending.attempts
-            )
+            self._warn_unacked(pending, now)
             _fail(
                 pending.future,
                 CommandTimeoutError(

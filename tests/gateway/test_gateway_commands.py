@@ -76,6 +76,29 @@ def test_unacked_command_is_retried_then_fails() -> None:
     assert sender.counters.failed == 1 and sender.counters.retries == 2
 
 
+def test_unacked_commands_warn_once_a_minute_per_type_and_all_count(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """Five references a second unacked on a slow link: one WARNING, every failure counted."""
+    wire = Wire("silent")
+    with (
+        caplog.at_level("WARNING", logger="gateway.commands"),
+        _sender(wire, ack_timeout_s=0.02, retries=0, heartbeat_hz=1.0) as sender,
+    ):
+        futures = [sender.submit(Setpoint(SetpointMode.NEUTRAL)) for _ in range(5)]
+        for future in futures:
+            with pytest.raises(CommandTimeoutError):
+                future.result(timeout=3)
+        sender.submit(ModeCommand(ModeAction.ARM))  # another type: its own first warning
+        deadline = time.monotonic() + 3
+        while sender.counters.failed < 6 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert sender.counters.failed == 6
+    unacked = [r.getMessage() for r in caplog.records if "no ack after" in r.getMessage()]
+    assert len(unacked) == 2, unacked
+    assert "Setpoint" in unacked[0] and "ModeCommand" in unacked[1]
+
+
 def test_nack_fails_without_retry() -> None:
     wire = Wire("nack")
     with (
