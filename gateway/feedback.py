@@ -46,8 +46,9 @@ class FeedbackGate:
     finite numbers. A drift component also needs its own 1-σ (``drift_sigma``, rad/s) at
     most ``max_drift_sigma_dps`` and its value within ``max_drift_dps`` (a plausibility
     bound: the gyro's turn-on bias is 0.05 °/s 1-σ) and the wire's ±0.05 rad/s; an estimator
-    that reports no drift σ never has its drift sent. The attitude also needs the roll and
-    pitch 1-σ at most ``max_tilt_sigma_deg``. An element of the gyro scale/misalignment
+    that reports no drift σ never has its drift sent. The attitude also needs the tilt's
+    1-σ (``tilt_sigma_deg``, the horizontal attitude error ``√(σ_E² + σ_N²)``, azimuth-blind)
+    at most ``max_tilt_sigma_deg``. An element of the gyro scale/misalignment
     estimate needs its 1-σ at most ``max_gyro_scale_sigma`` (against the prior's 1e-3 for a
     misalignment and 5e-3 for a scale error) and its value within ``max_gyro_scale``.
     """
@@ -119,12 +120,14 @@ def attitude_reference(
     if not gate.estimator_ready(state) or estimate is None or len(estimate.t) == 0:
         return None
     q = np.asarray(estimate.q, dtype=np.float64).reshape(-1, 4)[-1]
-    sigma = np.asarray(estimate.sigma_deg, dtype=np.float64).reshape(-1, 3)[-1]
+    # the tilt's own σ (azimuth-blind), not the Euler roll/pitch σ: at a non-zero pitch those
+    # take in the azimuth's (unobservable, tens of degrees), which the reference does not touch
+    tilt_sigma = float(np.asarray(estimate.tilt_sigma_deg, dtype=np.float64).reshape(-1)[-1])
     t_last = float(np.asarray(estimate.t, dtype=np.float64).reshape(-1)[-1])
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(sigma)) and math.isfinite(t_last)):
+    if not (np.all(np.isfinite(q)) and math.isfinite(tilt_sigma) and math.isfinite(t_last)):
         return None
     norm = float(np.linalg.norm(q))
-    if abs(norm - 1.0) > 1e-6 or np.any(sigma[:2] > gate.max_tilt_sigma_deg):
+    if abs(norm - 1.0) > 1e-6 or tilt_sigma > gate.max_tilt_sigma_deg:
         return None
     q = q / norm
     return AttitudeReference(

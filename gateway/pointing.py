@@ -26,6 +26,7 @@ from estimator import quaternion as quat
 from estimator.tilt import tilt_angle
 from gateway._kernels import FrameCalibrator
 from gateway.feedback import FeedbackGate, attitude_reference, drift_correction, gyro_calibration
+from gateway.lockframe import from_lock_frame, lock_frame_euler
 from gateway.timesync import TickUnwrapper
 from protocol import (
     Ack,
@@ -85,7 +86,8 @@ class PointingRun:
     platform attitude; azimuth_deg (M,) commanded minus true azimuth (locked: reference-frame
     azimuth; followed: gimbal angle); estimator_tilt_deg, estimator_azimuth_deg (M,) the
     estimator against the same truth; tilt_sigma_deg, azimuth_sigma_deg (M,) its 1-σ (tilt:
-    the roll and pitch σ combined); scored (M,) bool, False while a slew settles;
+    the estimator's tilt σ, azimuth-blind like the tilt error); scored (M,) bool, False
+    while a slew settles;
     board_tilt_deg (M,) the board's own attitude estimate against the truth, so tilt_deg
     splits into the board's error and the servo's. drift_sent: (board time, drift rad/s) of
     each DRIFT_CORRECTION sent; board_drift_correction, board_gyro_correction (3, 3): the
@@ -284,13 +286,15 @@ def run_pointing(
                     counters["drift_before_reset"] = len(drift_log)
                 gyro, acc, _, _ = calibrate(samples)
                 result = est.update(t, gyro, acc)
-        # commanded attitude: locked axes in the reference frame, a followed azimuth at its
-        # true gimbal angle (so the tilt compares like with like); every sample is scored
+        # commanded attitude: locked axes in the lock frame (gateway.lockframe: ENU, or with a
+        # followed azimuth ENU turned by the true base heading), the followed azimuth at the
+        # true platform's (so the tilt compares like with like); every sample is scored
         euler_true = quat.to_euler(q_true)
+        euler_lock, heading = lock_frame_euler(q_true, truth["gimbal_rad"], lock[2])
         cmd = np.broadcast_to(np.radians(commanded), euler_true.shape).copy()
         if not lock[2]:
-            cmd[:, 2] = euler_true[:, 2]
-        tilt = np.degrees(tilt_angle(quat.from_euler(cmd), q_true))
+            cmd[:, 2] = euler_lock[:, 2]
+        tilt = np.degrees(tilt_angle(from_lock_frame(cmd, heading), q_true))
         rows["t"].append(t_board)
         rows["tilt"].append(_rms(tilt))
         rows["tmax"].append(float(np.max(tilt)))
@@ -309,7 +313,7 @@ def run_pointing(
             rows["eaz"].append(
                 float(_wrap_deg(math.degrees(quat.to_euler(q_est)[2] - euler_true[-1, 2])))
             )
-            rows["stilt"].append(float(math.hypot(sig[0], sig[1])))
+            rows["stilt"].append(float(result.tilt_sigma_deg[-1]))  # azimuth-blind, as tilt
             rows["saz"].append(float(sig[2]))
             assert est is not None
             state = str(est.state)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from gateway import models as m
+from gateway.lockframe import lock_frame_euler
 from gateway.pipeline import Batch
 from gateway.timesync import ClockEstimate
 from protocol import raw
@@ -189,13 +190,21 @@ def servo(
 def tracking(
     commanded: m.Commanded | None, attitude: m.Attitude | None, servo: m.Servo | None
 ) -> tuple[m.Vec3 | None, m.Vec3 | None]:
-    """Per axis the measured angle (attitude for a locked axis, gimbal for a followed one, the
-    gimbal in neutral) and commanded minus measured, wrapped (angle and neutral modes)."""
+    """Per axis the measured angle (attitude for a locked axis, in the lock frame of
+    :mod:`gateway.lockframe`; gimbal for a followed one, the gimbal in neutral) and commanded
+    minus measured, wrapped (angle and neutral modes)."""
     if commanded is None or attitude is None or servo is None:
         return None, None
     axes = (commanded.roll, commanded.pitch, commanded.azimuth)
+    locked = attitude.euler_deg
+    if commanded.azimuth.frame is not m.AxisFrame.LOCK:
+        # a followed azimuth: the locked angles are in the base's heading frame (lockframe)
+        euler, _ = lock_frame_euler(
+            np.asarray(attitude.q), np.radians(np.asarray(servo.gimbal_deg)), False
+        )
+        locked = tuple(math.degrees(float(v)) for v in euler)  # type: ignore[assignment]
     measured: m.Vec3 = tuple(  # type: ignore[assignment]
-        attitude.euler_deg[i] if a.frame is m.AxisFrame.LOCK else servo.gimbal_deg[i]
+        locked[i] if a.frame is m.AxisFrame.LOCK else servo.gimbal_deg[i]
         for i, a in enumerate(axes)
     )
     if commanded.mode is m.SetpointMode.ANGLE:

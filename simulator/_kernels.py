@@ -510,11 +510,23 @@ def run_block(
 
         # outer loop: angle errors on the gimbal axes
         if mode == MODE_ANGLE:
-            er, ep, ea = euler_from_quat(bw_, bx_, by_, bz_)
+            # the frame the locked angles are in (docs/protocol.md §8.1): the reference frame
+            # when the azimuth is locked; with a followed azimuth, the reference frame turned
+            # about Up by the base's heading, so a locked roll/pitch leans the table relative
+            # to the base's heading and needs no heading knowledge (only the vertical)
+            hw, hz = 1.0, 0.0
+            if ctl[C_LOCK, 2] <= 0.5:
+                gw, gx, gy, gz = quat_from_euler(enc0, enc1, enc2)
+                pw, px, py, pz = quat_multiply(bw_, bx_, by_, bz_, gw, -gx, -gy, -gz)
+                psi = math.atan2(2.0 * (px * py + pw * pz), 1.0 - 2.0 * (py * py + pz * pz))
+                hw, hz = math.cos(0.5 * psi), math.sin(0.5 * psi)
+            lw, lx, ly, lz = quat_multiply(hw, 0.0, 0.0, -hz, bw_, bx_, by_, bz_)
+            er, ep, ea = euler_from_quat(lw, lx, ly, lz)
             tr = ctl[C_TARGET, 0] if ctl[C_LOCK, 0] > 0.5 else er
             tp = ctl[C_TARGET, 1] if ctl[C_LOCK, 1] > 0.5 else ep
             ta = ctl[C_TARGET, 2] if ctl[C_LOCK, 2] > 0.5 else ea
             tw, tx, ty, tz = quat_from_euler(tr, tp, ta)
+            tw, tx, ty, tz = quat_multiply(hw, 0.0, 0.0, hz, tw, tx, ty, tz)
             dw, dx, dy, dz = quat_multiply(bw_, -bx_, -by_, -bz_, tw, tx, ty, tz)
             sg = 2.0 if dw >= 0.0 else -2.0
             a0, a1, a2 = _resolve(sg * dx, sg * dy, sg * dz, enc1, enc2)

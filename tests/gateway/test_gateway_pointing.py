@@ -165,3 +165,41 @@ def test_only_the_observed_gyro_scale_and_misalignment_elements_are_sent() -> No
     implausible[0, 2] = 0.025  # beyond the plausibility bound (2 %)
     out = np.reshape(gyro_calibration(implausible, sigma, "running", gate).correction, (3, 3))  # type: ignore[union-attr]
     assert out[0, 2] == 0.0 and out[1, 2] == dm[1, 2]
+
+
+def test_a_lean_held_on_a_yawing_ship_stays_at_the_estimators_tilt_accuracy() -> None:
+    # the README's first command (`point_platform.py --pitch 10 --azimuth 30`: roll and pitch
+    # locked, azimuth followed) on the ship, which yaws and whose vertical gyro drift nothing
+    # observes. The lean is relative to the base's heading (protocol §8.1), so the heading
+    # error of the board and of the estimator does not tilt the platform; and the references
+    # are gated on the tilt's σ, not on the Euler roll σ that takes in the azimuth's at 10°.
+    # (scored from 30 s: on the rolling ship the estimator's own first half-minute is wider
+    # than its σ says, docs/accuracy.md; with a lean about East/North the error grew past
+    # 1° from 80 s on, 3.4° RMS over 4 minutes)
+    run = run_pointing(
+        "ship", seed=1, duration_s=100.0, target_deg=(0.0, 10.0, 30.0), lock=(True, True, False)
+    )
+    w = run.window(30.0)
+    assert np.all(run.tilt_deg[w] <= _bound(run)[w]), float(
+        np.max(run.tilt_deg[w] - _bound(run)[w])
+    )
+    summary = run.summary(30.0)
+    assert summary.tilt_rms_deg <= GOAL_RATIO * summary.estimator_tilt_rms_deg
+    assert run.counters["references_applied"] > 400  # trusted all along, after alignment
+
+
+def test_the_reference_gate_reads_the_tilt_sigma_not_the_euler_sigma() -> None:
+    from estimator import Estimate
+    from gateway.feedback import attitude_reference
+
+    def estimate(sigma_deg: tuple[float, float, float], tilt_sigma_deg: float) -> Estimate:
+        q = np.array([[math.cos(math.radians(5.0)), 0.0, math.sin(math.radians(5.0)), 0.0]])
+        return Estimate(
+            np.array([1.0]), q, np.zeros((1, 3)), np.array([sigma_deg]), np.zeros((1, 3)),
+            np.zeros((1, 3)), np.array([tilt_sigma_deg]),
+        )
+
+    gate = FeedbackGate()
+    # pitched 10°, the azimuth unknown: the Euler roll σ is wide, the tilt's is not
+    assert attitude_reference(estimate((9.0, 0.5, 50.0), 0.6), "running", gate) is not None
+    assert attitude_reference(estimate((0.5, 0.5, 1.0), 6.0), "running", gate) is None

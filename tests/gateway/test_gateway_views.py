@@ -135,3 +135,35 @@ def test_the_zenoh_bridge_and_the_views_know_no_service() -> None:
             for alias in node.names
         }
         assert not {"gateway.service", "gateway.runtime", "gateway.api"} & imported, name
+
+
+def test_with_a_followed_azimuth_the_locked_angles_are_measured_in_the_base_heading_frame() -> None:
+    # a level base heading 40° (ENU), gimbals at roll 0, pitch 10, azimuth 30: the table leans
+    # 10° relative to the base's heading, which is what `pitch 10 lock, azimuth follow` asks
+    from estimator import quaternion as quat
+
+    gimbal = np.radians([0.0, 10.0, 30.0])
+    q = quat.multiply(quat.from_euler([0.0, 0.0, math.radians(40.0)]), quat.from_euler(gimbal))
+    world = np.degrees(quat.to_euler(q))
+    assert abs(world[0]) > 5.0  # about East/North it is not "roll 0"
+    batch = _batch((float(gimbal[0]), float(gimbal[1]), float(gimbal[2])), tuple(world))  # type: ignore[arg-type]
+    servo = views.servo("d", batch, "angle", [], CLOCK)
+    attitude = views.attitude("d", batch, CLOCK, "running")
+    assert attitude is not None
+    attitude = attitude.model_copy(update={"q": tuple(float(v) for v in q)})
+    follow = m.AxisCommand(angle_deg=30.0, rate_dps=0.0, frame=m.AxisFrame.FOLLOW)
+    commanded = m.Commanded(
+        mode=m.SetpointMode.ANGLE,
+        roll=m.AxisCommand(angle_deg=0.0, rate_dps=0.0, frame=m.AxisFrame.LOCK),
+        pitch=m.AxisCommand(angle_deg=10.0, rate_dps=0.0, frame=m.AxisFrame.LOCK),
+        azimuth=follow, ttl_s=None, acked=True, t_host=0.0,
+    )
+    state = views.state("d", attitude, None, servo, commanded)
+    assert state.tracking_error_deg is not None
+    assert np.allclose(state.tracking_error_deg, (0.0, 0.0, 0.0), atol=1e-9)
+    # with the azimuth locked, the same attitude is measured about East/North
+    locked = commanded.model_copy(update={"azimuth": follow.model_copy(
+        update={"frame": m.AxisFrame.LOCK})})
+    state = views.state("d", attitude, None, servo, locked)
+    assert state.measured_deg is not None
+    assert np.allclose(state.measured_deg[:2], world[:2], atol=1e-9)

@@ -13,6 +13,7 @@ import numpy as np
 
 from estimator import quaternion as quat
 from estimator.tilt import tilt_angle
+from gateway.lockframe import lock_frame_euler
 from protocol import (
     Ack,
     AttitudeReference,
@@ -163,6 +164,40 @@ def test_a_tilt_only_reference_levels_the_estimate_and_keeps_its_azimuth() -> No
     # and the azimuth moved by no more than the tilt's coupling, not by 40°
     moved = quat.multiply(after, quat.conjugate(before))
     assert abs(math.degrees(quat.to_euler(moved)[2])) < 0.1
+
+
+def _heading_off_board(heading_error_deg: float) -> Host:
+    """An armed board whose own estimate is off by a pure heading error (a full reference
+    turned about Up), as its vertical gyro's drift leaves it on a base that does not turn."""
+    host = _armed(gyro=DRIFT_FREE)
+    board = host.board
+    tick = host.frame_ends[-1]
+    q_then = board._history_q[np.flatnonzero(board._history_ticks == tick)[-1]].copy()
+    q_ref = quat.multiply(quat.from_euler(np.radians([0.0, 0.0, heading_error_deg])), q_then)
+    assert host.send(AttitudeReference(ticks=tick, q=tuple(float(x) for x in q_ref))).ok  # type: ignore[arg-type]
+    return host
+
+
+def test_a_locked_lean_with_a_followed_azimuth_is_relative_to_the_base_heading() -> None:
+    # docs/protocol.md §8.1, the lock frame: with the azimuth followed, pitch 10° leans the
+    # table relative to the base's heading, whatever the board's heading error
+    host = _heading_off_board(30.0)
+    axes = (AxisSetpoint(0.0, True), AxisSetpoint(math.radians(10.0), True),
+            AxisSetpoint(math.radians(25.0), False))
+    assert host.send(Setpoint(SetpointMode.ANGLE, axes)).ok
+    host.run(2.0)
+    truth = host.board.truth()
+    euler, _ = lock_frame_euler(truth["q"], truth["gimbal_rad"], False)
+    assert np.allclose(np.degrees(euler[:2]), [0.0, 10.0], atol=0.05), np.degrees(euler)
+    # the static base is level: the lean is the gimbals' own
+    assert np.allclose(np.degrees(truth["gimbal_rad"]), [0.0, 10.0, 25.0], atol=0.1)
+    # with the azimuth locked the lean is about East/North, and the board's 30° heading error
+    # turns it: the true roll is off by about 10°·sin 30°
+    host = _heading_off_board(30.0)
+    assert host.send(_lock((0.0, 10.0, 0.0))).ok
+    host.run(2.0)
+    roll, pitch, _ = np.degrees(host.board.truth()["euler_rad"])
+    assert abs(roll) > 4.0 and abs(pitch - 10.0) > 0.5, (roll, pitch)
 
 
 def _board_tilt_after(seconds: float, calibrate: bool) -> float:
