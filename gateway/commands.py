@@ -37,6 +37,9 @@ __all__ = ["CommandSender", "CommandOutcome", "CommandCounters"]
 log = logging.getLogger(__name__)
 
 UNACKED_LOG_INTERVAL_S = 60.0  # one "no ack" warning per command type per this many seconds
+# a periodic command (the pointing feedback's: the next one supersedes it) warns only when
+# none of its type has been acked for this long; one lost on a busy host is only counted
+PERIODIC_SILENCE_S = 10.0
 
 _STOP = object()
 
@@ -79,6 +82,7 @@ class _Pending:
     deadline: float = 0.0
     seq: int | None = None
     on_outcome: list[Callable[[CommandOutcome], None]] = field(default_factory=list)
+    periodic: bool = False
 
 
 class CommandSender:
@@ -117,6 +121,10 @@ class CommandSender:
         self._thread: threading.Thread | None = None
         # per command type: (monotonic s of the last warning, failures not logged since)
         self._unacked_log: dict[str, tuple[float, int]] = {}
+        # per periodic command type: monotonic s of its last ack (or first submission), and
+        # the types whose silence has been warned about
+        self._periodic_acked: dict[str, float] = {}
+        self._periodic_silent: set[str] = set()
 
     # --- called from any thread -----------------------------------------------------------
 
@@ -126,8 +134,13 @@ class CommandSender:
         *,
         timeout_s: float | None = None,
         retries: int | None = None,
+        periodic: bool = False,
     ) -> Future[CommandOutcome]:
-        """Queue a command; the future resolves on its ack or fails after the last retry."""
+        """Queue a command; the future resolves on its ack or fails after the last retry.
+
+        periodic: the next command of its type supersedes this one (the pointing feedback's
+        references, drift and calibration): an unacked one is counted in ``failed`` and only
+        a silence of :data:`PERIODIC_SILENCE_S` without any ack of its type is a WARNING."""
         future: Future[CommandOutcome] = Future()
         if self.refuse_reason is not None:
             self.counters.refused += 1
@@ -143,7 +156,10 @@ class CommandSender:
             future=future,
             retries_left=self.retries if retries is None else retries,
             timeout_s=self.ack_timeout_s if timeout_s is None else timeout_s,
+            periodic=periodic,
         )
+        if periodic:
+            self._periodic_acked.setdefault(type(command).__name__, time.monotonic())
         self.counters.submitted += 1
         self._inbox.put(pending)
         return future
@@ -298,6 +314,20 @@ class CommandSender:
             more,
         )
 
+    def _warn_periodic_silence(self, pending: _Pending, now: float) -> None:
+        """One WARNING when a periodic command type has gone unacked for PERIODIC_SILENCE_S
+        (and one INFO when its acks come back): a single lost one is not news."""
+        name = type(pending.command).__name__
+        silent_s = now - self._periodic_acked.get(name, now)
+        if silent_s >= PERIODIC_SILENCE_S and name not in self._periodic_silent:
+            self._periodic_silent.add(name)
+            log.warning(
+                "no %s acked by the board for %.0f s (%d commands unacked in all): the "
+                "pointing feedback is not reaching it and the board stabilises on its own "
+                "gyros meanwhile; check the link and the host's load", name, silent_s,
+                self.counters.failed,
+            )
+
     def _expire(self, now: float) -> None:
         for pending in [p for p in self._pending.values() if p.deadline <= now]:
             if pending.retries_left > 0:
@@ -307,7 +337,10 @@ class CommandSender:
             if pending.seq is not None:
                 self._pending.pop(pending.seq, None)
             self.counters.failed += 1
-            self._warn_unacked(pending, now)
+            if pending.periodic:
+                self._warn_periodic_silence(pending, now)
+            else:
+                self._warn_unacked(pending, now)
             _fail(
                 pending.future,
                 CommandTimeoutError(
@@ -325,6 +358,12 @@ class CommandSender:
         if pending is None:
             self.counters.unmatched_acks += 1  # a late ack for a command already resent
             return
+        if pending.periodic:
+            name = type(pending.command).__name__
+            self._periodic_acked[name] = received
+            if name in self._periodic_silent:
+                self._periodic_silent.discard(name)
+                log.info("%s acked by the board again", name)
         if ack.ok:
             self.counters.acked += 1
             outcome = CommandOutcome(

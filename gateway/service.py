@@ -272,7 +272,7 @@ class Gateway:
                 elif self.settings.commands.send_drift_correction:
                     self._drift_next = now + 1.0 / self.settings.publish.drift_hz
                     self._drift_sent = command.drift
-                    self.sender.submit(command, retries=0)
+                    self.sender.submit(command, retries=0, periodic=True)
                     self.feedback_counters["drift_sent"] += 1
         if c.send_gyro_calibration and now >= self._calibration_next:
             estimator = self.pipeline.estimator
@@ -283,7 +283,7 @@ class Gateway:
             self._calibration_next = now + 1.0 / self.settings.publish.drift_hz
             if calibration is not None:  # none trusted (a platform that never turns): quiet
                 self._calibration_sent = calibration.correction
-                self.sender.submit(calibration, retries=0)
+                self.sender.submit(calibration, retries=0, periodic=True)
                 self.feedback_counters["calibration_sent"] += 1
         if c.send_attitude_reference and now >= self._reference_next:
             state = str(self.pipeline.estimator.state)
@@ -295,7 +295,7 @@ class Gateway:
             else:
                 self._reference_next = now + 1.0 / c.attitude_reference_hz
                 # the next one follows within 1/attitude_reference_hz: no retries
-                self.sender.submit(reference, retries=0)
+                self.sender.submit(reference, retries=0, periodic=True)
                 self.feedback_counters["references_sent"] += 1
 
     def submit_realign(self) -> Future[CommandOutcome]:

@@ -99,6 +99,37 @@ def test_unacked_commands_warn_once_a_minute_per_type_and_all_count(
     assert "Setpoint" in unacked[0] and "ModeCommand" in unacked[1]
 
 
+def test_a_periodic_command_warns_only_when_its_type_goes_unacked_for_a_while(
+    caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The pointing feedback on a busy host: one lost reference is counted, not warned about;
+    a silence of PERIODIC_SILENCE_S is one WARNING, and the acks coming back one INFO."""
+    from gateway import commands
+    from protocol import DriftCorrection
+
+    monkeypatch.setattr(commands, "PERIODIC_SILENCE_S", 0.4)
+    wire = Wire("silent")
+    with (
+        caplog.at_level("INFO", logger="gateway.commands"),
+        _sender(wire, ack_timeout_s=0.02, retries=0, heartbeat_hz=1.0) as sender,
+    ):
+        def unacked(n: int) -> None:
+            for _ in range(n):
+                with pytest.raises(CommandTimeoutError):
+                    sender.submit(DriftCorrection((0.0, 0.0, 0.0)), periodic=True).result(3)
+
+        unacked(3)  # well within the silence allowed
+        assert not [r for r in caplog.records if r.levelname == "WARNING"]
+        time.sleep(0.45)
+        unacked(3)
+        warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+        assert len(warnings) == 1 and "no DriftCorrection acked" in warnings[0], warnings
+        wire.answer = "ack"
+        sender.submit(DriftCorrection((0.0, 0.0, 0.0)), periodic=True).result(3)
+        assert any("acked by the board again" in r.getMessage() for r in caplog.records)
+    assert sender.counters.failed == 6
+
+
 def test_nack_fails_without_retry() -> None:
     wire = Wire("nack")
     with (
