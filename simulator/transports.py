@@ -8,8 +8,10 @@ that any serial program opens: a pty path for pyserial's `serial.Serial(path)`, 
 completes the next telemetry frame (every 2 ms at 5 kHz with batches of 10, as the real board's
 UART sends them) and steps the board by the samples due, so a frame leaves as soon as its last
 sample is taken and the CPU cost is one vectorised batch per wake-up, not a per-sample loop.
-After a stall it catches up in one burst (at most ``_MAX_CATCH_UP_S``). No protocol logic
-lives here.
+After a stall it catches up in one burst of at most ``_MAX_CATCH_UP_S`` and at most 0.4 of
+the board's heartbeat timeout, and skips the rest: the host's heartbeats were stalled with the
+board, and a longer burst would latch HEARTBEAT_LOST for a silence a real board would not have
+seen. No protocol logic lives here.
 """
 
 from __future__ import annotations
@@ -36,6 +38,10 @@ _MAX_WAIT_S = 0.01  # longest sleep of a live loop (low sample rates: commands s
 _WAKE_LATE_S = 20e-6  # wake this much after a frame's last sample, so the clock says it is due
 _MAX_BUFFER = 1 << 20  # bytes held for a reader that does not read (then the oldest go)
 _MAX_CATCH_UP_S = 0.5  # after a stall, skip rather than burst more than this
+# ... and never more than this share of the heartbeat timeout: the host's heartbeats were
+# stalled with the board (one process, or one starved machine), and a burst that long would
+# read as the host's silence, which a real board, which does not stall, would not have seen
+_CATCH_UP_HEARTBEAT_SHARE = 0.4
 
 
 class _Paced:
@@ -66,7 +72,11 @@ class _Paced:
             if self.board.rate_hz != self._rate:  # SAMPLE_RATE_HZ changed: new time base
                 self._t0, self._done, self._rate = time.monotonic(), 0, self.board.rate_hz
             due = int((time.monotonic() - self._t0) * self.board.rate_hz) - self._done
-            limit = int(_MAX_CATCH_UP_S * self.board.rate_hz)
+            cap_s = min(
+                _MAX_CATCH_UP_S,
+                _CATCH_UP_HEARTBEAT_SHARE * self.board.heartbeat_timeout_ms / 1000.0,
+            )
+            limit = int(cap_s * self.board.rate_hz)
             if due > limit:  # the process stalled: drop the backlog, like a board reset clock
                 self._done += due - limit
                 due = limit

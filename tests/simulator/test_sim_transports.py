@@ -126,3 +126,29 @@ def test_pty_board_sends_each_frame_when_it_is_full() -> None:
         busy = sorted(n for n in frames_per_read if n)
         assert len(busy) > 100  # ~500 frames in the second
         assert busy[len(busy) // 2] == 1, busy  # the median read holds one frame
+
+
+def test_a_stalled_process_catches_up_without_reading_as_the_hosts_silence() -> None:
+    # the board and the host stall together (one process, or a starved machine): after the
+    # stall the board bursts at most 0.4 of its heartbeat timeout and skips the rest, so a
+    # host that was heartbeating does not see HEARTBEAT_LOST latched for its own stall
+    from protocol import Fault
+    from simulator.transports import _Paced
+
+    board = Board("static", seed=1)
+    paced = _Paced(board)
+    enc = Encoder()
+    paced.receive(enc.encode(ModeCommand(ModeAction.ARM)))
+    for _ in range(5):  # heartbeats every 0.1 s of board time
+        paced.receive(enc.encode(Heartbeat(0)))
+        paced.step(round(0.1 * board.rate_hz))
+    paced.receive(enc.encode(Heartbeat(0)))
+    samples = board.samples
+    paced._t0 -= 2.0  # two seconds of wall time with nothing run: the stall
+    paced.tick()
+    burst_s = (board.samples - samples) / board.rate_hz
+    assert 0.1 < burst_s <= 0.4 * board.heartbeat_timeout_ms / 1000.0 + 1e-9, burst_s
+    assert Fault.HEARTBEAT_LOST not in board.faults
+    # a host that really went silent still trips it, in board time
+    paced.step(round(0.6 * board.rate_hz))
+    assert Fault.HEARTBEAT_LOST in board.faults
