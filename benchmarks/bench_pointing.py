@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from gateway.pointing import SCENARIO_LOCKS, run_pointing
 
@@ -45,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reference-azimuth", action="store_true",
                         help="the references anchor the azimuth too (default: tilt only, "
                         "as the gateway sends them)")
+    parser.add_argument("--pitch", type=float, default=0.0,
+                        help="locked pitch target, deg (default 0: level); a non-zero one is "
+                        "printed as pointing.<scenario>.pitch<N>, roll and pitch locked and "
+                        "the azimuth followed at 30 deg, as examples/point_platform.py does")
     args = parser.parse_args(argv)
     wanted = [s for s in args.scenarios.split(",") if s]
     unknown = [s for s in wanted if s not in SCENARIOS]
@@ -56,7 +61,13 @@ def main(argv: list[str] | None = None) -> int:
         print("bench pointing: --duration must exceed --from", file=sys.stderr)
         return 2
     for scenario in wanted:
-        common = {"seed": args.seed, "duration_s": args.duration, "rate_hz": args.rate}
+        common: dict[str, Any] = {
+            "seed": args.seed, "duration_s": args.duration, "rate_hz": args.rate
+        }
+        label = scenario
+        if args.pitch:
+            label = f"{scenario}.pitch{args.pitch:g}"
+            common.update(target_deg=(0.0, args.pitch, 30.0), lock=(True, True, False))
         closed = run_pointing(
             scenario,
             feedback=True,
@@ -67,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         opened = run_pointing(scenario, feedback=False, estimate=False, **common)
         open_tilt = opened.summary(args.from_s).tilt_rms_deg
         print(
-            f"pointing.{scenario} tilt_rms_deg={closed.tilt_rms_deg:.4f} "
+            f"pointing.{label} tilt_rms_deg={closed.tilt_rms_deg:.4f} "
             f"tilt_max_deg={closed.tilt_max_deg:.4f} "
             f"azimuth_rms_deg={closed.azimuth_rms_deg:.4f} "
             f"growth_deg_per_h={closed.growth_deg_per_h:.4f} "
@@ -76,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         ratio = closed.tilt_rms_deg / closed.estimator_tilt_rms_deg
         print(
-            f"pointing.{scenario}.estimator tilt_rms_deg={closed.estimator_tilt_rms_deg:.4f} "
+            f"pointing.{label}.estimator tilt_rms_deg={closed.estimator_tilt_rms_deg:.4f} "
             f"azimuth_rms_deg={closed.estimator_azimuth_rms_deg:.4f} "
             f"growth_deg_per_h={closed.estimator_growth_deg_per_h:.4f} "
             f"closed_over_estimator={ratio:.3f}",
