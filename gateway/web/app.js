@@ -61,6 +61,30 @@ function drawAttitude(att) {
   $("est-state").textContent = att.estimator_state;
 }
 
+// The lock frame (docs/protocol.md §8.1): with a followed azimuth the locked angles are those of
+// the platform in ENU turned about Up by the base's heading (gateway/lockframe.py does the same)
+const qmul = (a, b) => [
+  a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+  a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+  a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+  a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+];
+const qaxis = (i, angle) => { const q = [Math.cos(angle / 2), 0, 0, 0]; q[i + 1] = Math.sin(angle / 2); return q; };
+const qeuler = (r, p, a) => qmul(qmul(qaxis(0, r), qaxis(1, p)), qaxis(2, a));  // Rx·Ry·Rz
+function lockFrameEuler(q, gimbalDeg) {
+  const rad = gimbalDeg.map((d) => (d * Math.PI) / 180);
+  const g = qeuler(rad[0], rad[1], rad[2]);
+  const [w, x, y, z] = qmul(q, [g[0], -g[1], -g[2], -g[3]]);  // the base
+  const psi = Math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z));
+  const [hw, hx, hy, hz] = qmul(qaxis(2, -psi), q);
+  const r02 = 2 * (hx * hz + hw * hy), r12 = 2 * (hy * hz - hw * hx);
+  const r22 = 1 - 2 * (hx * hx + hy * hy), r01 = 2 * (hx * hy - hw * hz);
+  const r00 = 1 - 2 * (hy * hy + hz * hz);
+  const deg = 180 / Math.PI;
+  return [Math.atan2(-r12, r22) * deg, Math.asin(Math.max(-1, Math.min(1, r02))) * deg,
+    Math.atan2(-r01, r00) * deg];
+}
+
 function drawGimbals() {
   const cmd = live.commanded, servo = live.servo, att = live.attitude;
   $("cmd-mode").textContent = cmd ? `${cmd.mode}${cmd.acked ? "" : " (not acked)"}` : "none";
@@ -71,7 +95,10 @@ function drawGimbals() {
     $(`cmdr-${axis}`).textContent = c ? fmt(c.rate_dps, 2) : "—";
     $(`frame-${axis}`).textContent = c ? c.frame : "—";
     let measured = null;
-    if (c && c.frame === "lock" && att) measured = att.euler_deg[i];
+    if (c && c.frame === "lock" && att) {
+      measured = cmd.azimuth.frame === "lock" || !servo
+        ? att.euler_deg[i] : lockFrameEuler(att.q, servo.gimbal_deg)[i];
+    }
     else if (servo) measured = servo.gimbal_deg[i];
     $(`meas-${axis}`).textContent = fmt(measured, 2);
     $(`gim-${axis}`).textContent = servo ? fmt(servo.gimbal_deg[i], 2) : "—";
