@@ -236,7 +236,9 @@ class State(_Model):
     servo: Servo | None
     commanded: Commanded | None
     measured_deg: Vec3 | None = Field(
-        default=None, description="per axis: attitude angle (lock) or gimbal angle (follow)"
+        default=None,
+        description="per axis: attitude angle in the lock frame (lock; protocol §8.1) or gimbal "
+        "angle (follow)",
     )
     tracking_error_deg: Vec3 | None = Field(
         default=None, description="commanded minus measured, per axis (angle mode), wrapped to ±180"
