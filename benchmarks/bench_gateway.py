@@ -66,7 +66,14 @@ def _proc_rss_mb(pid: int) -> float:
 
 
 def relay(pty_path: str, endpoint: str) -> int:
-    """The minimal relay: pty -> decoder -> each telemetry frame's samples on Zenoh."""
+    """The minimal relay: pty -> decoder -> each telemetry frame's samples on Zenoh.
+
+    It reads as the gateway does, whatever the port holds as soon as it holds anything (one
+    ``select`` and one ``os.read``), so each frame goes out when it arrives: pyserial's
+    ``read(65536)`` with a timeout would wait out the timeout and hand over 20 ms of frames
+    at a time, a relay with ten times fewer wake-ups and ten times the latency."""
+    import select
+
     import serial
     import zenoh
 
@@ -87,10 +94,12 @@ def relay(pty_path: str, endpoint: str) -> int:
         publisher = session.declare_publisher(
             "stabplat/relay/imu", congestion_control=zenoh.CongestionControl.DROP
         )
+        fd = port.fileno()
         while not stop.is_set():
-            data = port.read(65536)
-            if not data:
+            ready, _, _ = select.select([fd], [], [], 0.02)
+            if not ready:
                 continue
+            data = os.read(fd, 65536)
             for msg in decoder.feed(data):
                 if isinstance(msg, Telemetry):
                     publisher.put(msg.samples.tobytes())
@@ -110,6 +119,7 @@ def main(argv: list[str]) -> int:
     import zenoh
 
     from gateway.imu_codec import decode_imu
+    from protocol.messages import SAMPLE_DTYPE
 
     http_port, zenoh_port = _free_port(), _free_port()
     endpoint = f"tcp/127.0.0.1:{zenoh_port}"
@@ -130,6 +140,14 @@ def main(argv: list[str]) -> int:
             host_latencies.append(received - batch.t_read_host)
             samples[0] += len(batch.t_board_s)
 
+    relayed = [0, 0]  # messages, bytes
+
+    def on_relay(sample: zenoh.Sample) -> None:
+        if recording.is_set():
+            with lock:
+                relayed[0] += 1
+                relayed[1] += len(sample.payload)
+
     def board() -> tuple[subprocess.Popen[str], str]:
         proc = subprocess.Popen(
             [sys.executable, "-m", "gateway.cli", "sim", "--pty", "--scenario", args.scenario,
@@ -141,9 +159,9 @@ def main(argv: list[str]) -> int:
 
     sim, pty_path = board()
     relay_sim, relay_pty = board()
+    relay_endpoint = f"tcp/127.0.0.1:{_free_port()}"
     relay_proc = subprocess.Popen(
-        [sys.executable, str(Path(__file__).resolve()), "--relay", relay_pty,
-         f"tcp/127.0.0.1:{_free_port()}"],
+        [sys.executable, str(Path(__file__).resolve()), "--relay", relay_pty, relay_endpoint],
         cwd=ROOT,
     )  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
@@ -155,15 +173,13 @@ def main(argv: list[str]) -> int:
             "--log-level", "WARNING",
         ]  # fmt: skip
         gateway = subprocess.Popen(cmd, cwd=ROOT)
-        config = zenoh.Config()
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        config.insert_json5("connect/timeout_ms", "-1")
-        config.insert_json5("scouting/multicast/enabled", "false")
         try:
             with (
-                zenoh.open(config) as session,
+                zenoh.open(_client_config(endpoint)) as session,
                 session.declare_subscriber("stabplat/bench/imu", on_imu),
+                # the relay's samples reach a subscriber too: the same network work
+                zenoh.open(_client_config(relay_endpoint)) as relay_session,
+                relay_session.declare_subscriber("stabplat/relay/imu", on_relay),
             ):
                 _wait_attitude(http_port, 300.0)  # the gateway starts in the background
                 time.sleep(args.warmup)
@@ -192,6 +208,7 @@ def main(argv: list[str]) -> int:
         lat_ms = np.asarray(latencies) * 1e3
         host_ms = np.asarray(host_latencies) * 1e3
         n_samples = samples[0]
+        relay_messages, relay_bytes = relayed
     if lat_ms.size == 0:
         print("gateway.error no imu messages received", file=sys.stderr)
         return 1
@@ -216,7 +233,23 @@ def main(argv: list[str]) -> int:
         f"gateway.throughput samples_per_s={n_samples / span:.0f} "
         f"imu_messages={lat_ms.size} dropped={dropped}"
     )
+    print(
+        f"gateway.relay samples_per_s={relay_bytes / SAMPLE_DTYPE.itemsize / span:.0f} "
+        f"imu_messages={relay_messages}"
+    )
     return 0
+
+
+def _client_config(endpoint: str) -> Any:
+    """A client-mode Zenoh config reaching ``endpoint`` only (waits for it)."""
+    import zenoh
+
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("connect/timeout_ms", "-1")
+    config.insert_json5("scouting/multicast/enabled", "false")
+    return config
 
 
 def _wait_attitude(port: int, timeout_s: float) -> None:

@@ -18,6 +18,7 @@ This module holds no decoding logic (the protocol decoder does that) and does no
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import threading
 import time
@@ -137,8 +138,13 @@ class Batch:
         if len(self.t_board_s) < 2:
             return np.zeros(3)
         span = float(self.t_board_s[-1] - self.t_board_s[0])
-        delta = np.angle(np.exp(1j * (self.gimbal[-1] - self.gimbal[0])))
-        return delta / span if span > 0 else np.zeros(3)
+        if span <= 0:
+            return np.zeros(3)
+        # three angle differences wrapped to ±π in plain floats (np.angle(np.exp(1j * d))
+        # costs ten times as much, 50 times a second on the reader thread)
+        first, last = self.gimbal[0].tolist(), self.gimbal[-1].tolist()
+        pairs = zip(first, last, strict=True)
+        return np.array([math.remainder(b - a, math.tau) / span for a, b in pairs])
 
 
 class Listener(Protocol):

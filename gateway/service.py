@@ -267,10 +267,13 @@ class Gateway:
                 command = drift_correction(
                     batch.estimate, state, drift_sigma, self.feedback_gate, self._drift_sent
                 )
+                # Trusted or not, the next look is one period on: an estimate that is not
+                # trusted yet (its drift sigma still wide, often for minutes) costs one look
+                # a period, not one every block.
+                self._drift_next = now + 1.0 / self.settings.publish.drift_hz
                 if command is None:
                     self.feedback_counters["untrusted"] += 1
                 elif self.settings.commands.send_drift_correction:
-                    self._drift_next = now + 1.0 / self.settings.publish.drift_hz
                     self._drift_sent = command.drift
                     self.sender.submit(command, retries=0)
                     self.feedback_counters["drift_sent"] += 1
@@ -290,10 +293,10 @@ class Gateway:
             reference = attitude_reference(
                 batch.estimate, state, self.feedback_gate, tilt_only=not c.reference_azimuth
             )
+            self._reference_next = now + 1.0 / c.attitude_reference_hz  # as the drift's
             if reference is None:
                 self.feedback_counters["untrusted"] += 1
             else:
-                self._reference_next = now + 1.0 / c.attitude_reference_hz
                 # the next one follows within 1/attitude_reference_hz: no retries
                 self.sender.submit(reference, retries=0)
                 self.feedback_counters["references_sent"] += 1
@@ -714,11 +717,12 @@ class Gateway:
 def _finite_estimate(estimate: Any) -> bool:
     """Whether an estimate is usable: samples, all finite (attitude, sigma, rate, drift)."""
     try:
-        # One sum per field: NaN and ±inf carry through it (a finite value so large that the
-        # sum overflows is no usable estimate either); cheaper than isfinite + all per array.
-        with np.errstate(over="ignore", invalid="ignore"):
-            sums = [np.asarray(getattr(estimate, k), dtype=np.float64).sum() for k in _FIELDS]
-            return len(estimate.t) > 0 and math.isfinite(float(sum(sums)))
+        if len(estimate.t) == 0:
+            return False
+        # The fields' values side by side, one isfinite: a third of the cost of a sum per
+        # field under np.errstate (entering and leaving it costs more than the sums).
+        values = [np.asarray(getattr(estimate, k), dtype=np.float64).reshape(-1) for k in _FIELDS]
+        return bool(np.isfinite(np.concatenate(values)).all())
     except (AttributeError, TypeError, ValueError):
         return False
 

@@ -52,11 +52,6 @@ def _vec(a: Any) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def _wrapped(a: Any) -> tuple[float, float, float]:
-    v = _vec(a)
-    return (wrap_deg(v[0]), wrap_deg(v[1]), wrap_deg(v[2]))
-
-
 def f32_deg(rad: float) -> float:
     """A board parameter (f32 radians) in degrees, with the fewest decimals that are the
     same f32: 45.0 rather than 45.00000125223908."""
@@ -127,8 +122,12 @@ def counters_dict(counters: Any) -> dict[str, Any]:
 
 def clock_info(estimate: ClockEstimate, wall_offset_s: float) -> m.ClockInfo:
     """The tick map, its offset moved from monotonic to wall-clock (Unix) seconds."""
-    return m.ClockInfo(
-        offset_s=estimate.offset_s + wall_offset_s, drift_ppm=estimate.drift_ppm, bins=estimate.bins
+    # Built without validation (a float, a float and an int computed here, with every
+    # published view): the same JSON as the validated model (tests/gateway/test_gateway_views).
+    return m.ClockInfo.model_construct(
+        offset_s=float(estimate.offset_s) + wall_offset_s,
+        drift_ppm=float(estimate.drift_ppm),
+        bins=int(estimate.bins),
     )
 
 
@@ -142,18 +141,27 @@ def attitude(
         return None
     t_board = float(e.t[row])
     # Built from floats computed here, 100 times a second: no validation (the test of the
-    # views checks that it is the validated model's JSON).
+    # views checks that it is the validated model's JSON). One ``tolist`` a row gives the
+    # Python floats that ``float()`` of each element would, at a fraction of the calls.
+    roll, pitch, azimuth = _row(e.euler_deg, row, 3)
+    rate = _row(e.rate, row, 3)
     return m.Attitude.model_construct(
         device=device,
         t_board_s=t_board,
         t_host=t_board * (1 + clock.drift_ppm * 1e-6) + clock.offset_s,
-        q=tuple(float(x) for x in np.asarray(e.q)[row]),  # type: ignore[arg-type]
-        euler_deg=_wrapped(np.asarray(e.euler_deg)[row]),
-        sigma_deg=_vec(np.asarray(e.sigma_deg)[row]),
-        rate_dps=_vec(np.degrees(np.asarray(e.rate).reshape(-1, 3)[row])),
+        q=tuple(_row(e.q, row, 4)),
+        euler_deg=(wrap_deg(roll), wrap_deg(pitch), wrap_deg(azimuth)),
+        sigma_deg=tuple(_row(e.sigma_deg, row, 3)),
+        rate_dps=(math.degrees(rate[0]), math.degrees(rate[1]), math.degrees(rate[2])),
         estimator_state=estimator_state,
         clock=clock,
     )
+
+
+def _row(a: Any, row: int, width: int) -> list[float]:
+    """Row ``row`` of an (M, width) array as Python floats (float64 values)."""
+    values: list[float] = np.asarray(a, dtype=np.float64).reshape(-1, width)[row].tolist()
+    return values
 
 
 def drift(device: str, batch: Batch, clock: m.ClockInfo) -> m.Drift | None:
@@ -174,14 +182,22 @@ def servo(
     device: str, batch: Batch, board_mode: str, faults: list[str], clock: m.ClockInfo
 ) -> m.Servo:
     """Gimbal angles (±180°) and rates, motor commands, board mode and faults of a batch."""
-    return m.Servo(
+    # Built without validation, as the attitude (50 times a second): floats from the
+    # encoders and motors, the mode and fault names the gateway gives.
+    roll, pitch, azimuth = _row(batch.gimbal, -1, 3)
+    rate = _row(batch.gimbal_rate(), 0, 3)
+    return m.Servo.model_construct(
         device=device,
         t_host=time.time(),
-        gimbal_deg=_wrapped(np.degrees(batch.gimbal[-1])),
-        gimbal_rate_dps=_vec(np.degrees(batch.gimbal_rate())),
-        motor=_vec(batch.motor[-1]),
-        board_mode=board_mode,
-        faults=faults,
+        gimbal_deg=(
+            wrap_deg(math.degrees(roll)),
+            wrap_deg(math.degrees(pitch)),
+            wrap_deg(math.degrees(azimuth)),
+        ),
+        gimbal_rate_dps=(math.degrees(rate[0]), math.degrees(rate[1]), math.degrees(rate[2])),
+        motor=tuple(_row(batch.motor, -1, 3)),
+        board_mode=str(board_mode),
+        faults=[str(f) for f in faults],
         clock=clock,
     )
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import math
 import threading
 from pathlib import Path
@@ -63,6 +64,9 @@ def test_azimuth_is_published_in_plus_minus_180() -> None:
     # built without validation: the same JSON as the validated model
     validated = m.Attitude.model_validate(attitude.model_dump())
     assert validated.model_dump_json() == attitude.model_dump_json()
+    for built in (servo, views.clock_info(ClockEstimate(0.5, -3.25, 7), 1.7e9)):
+        again = type(built).model_validate(built.model_dump())
+        assert again.model_dump_json() == built.model_dump_json()
     assert math.isclose(attitude.euler_deg[2], -0.01, abs_tol=1e-9)
     drift = views.drift("d", batch, CLOCK)
     assert drift is not None and math.isclose(drift.drift_dph[0], 1.0, rel_tol=1e-9)
@@ -81,6 +85,17 @@ def test_azimuth_is_published_in_plus_minus_180() -> None:
     assert state.tracking_error_deg is not None
     assert np.allclose(state.tracking_error_deg, (0.0, 0.0, -2.0))
     assert views.state("d", turned, drift, servo, None).tracking_error_deg is None
+
+
+def test_gimbal_rate_takes_the_short_way_across_the_wrap() -> None:
+    batch = _batch((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    gimbal = np.zeros((4, 3))
+    gimbal[0] = (math.pi - 0.001, -0.2, 2 * math.pi - 0.001)  # azimuth just below 2π ...
+    gimbal[-1] = (-math.pi + 0.002, -0.1, 0.002)  # ... then just past it
+    span = float(batch.t_board_s[-1] - batch.t_board_s[0])
+    turned = dataclasses.replace(batch, gimbal=gimbal)
+    assert np.allclose(turned.gimbal_rate(), np.array([0.003, 0.1, 0.003]) / span, rtol=1e-9)
+    assert not dataclasses.replace(batch, t_board_s=np.zeros(4)).gimbal_rate().any()
 
 
 def test_board_parameters_read_as_the_numbers_they_were_set_to() -> None:
