@@ -18,11 +18,16 @@ decoding, calibration, estimation, publishing, Zenoh on loopback. Printed (media
                                      relay measured in the same run, see below)
     gateway.memory rss_mb_start=N rss_mb_end=N
     gateway.throughput samples_per_s=N imu_messages=N dropped=N
+    gateway.relay samples_per_s=N imu_messages=N   (what the relay's subscriber received)
 
 The reference for the CPU figure is a minimal relay, run beside the gateway in the same
-window on a second simulated board: it reads its pty, decodes the frames (the protocol
-decoder) and puts each frame's samples on Zenoh, nothing else (``--relay PTY ENDPOINT`` runs
-it). Absolute CPU figures do not travel between machines; the ratio does (goal: <= 2).
+window on a second simulated board: it reads its pty, decodes the frames and puts each
+frame's samples on Zenoh, nothing else (``--relay PTY ENDPOINT`` runs it). It does that part
+of the gateway's job the way the gateway does: the same decoder
+(``gateway._kernels.host_decoder()``), reading whatever the port holds as soon as it holds
+anything (each frame leaves when it arrives, not 20 ms of frames at a time), and a
+subscriber in this process receives its puts, as one receives the gateway's ``imu``.
+Absolute CPU figures do not travel between machines; the ratio does (goal: <= 2).
 
 ``--duration S`` (default 600) sets the measured time; ``--warmup S`` (default 5) is excluded.
 """
@@ -71,13 +76,15 @@ def relay(pty_path: str, endpoint: str) -> int:
     It reads as the gateway does, whatever the port holds as soon as it holds anything (one
     ``select`` and one ``os.read``), so each frame goes out when it arrives: pyserial's
     ``read(65536)`` with a timeout would wait out the timeout and hand over 20 ms of frames
-    at a time, a relay with ten times fewer wake-ups and ten times the latency."""
+    at a time, a relay with ten times fewer wake-ups and ten times the latency. It decodes
+    with the gateway's own decoder (``host_decoder()``: the protocol decoder with the
+    compiled run check and unpacker), so that part costs both the same."""
     import select
 
     import serial
     import zenoh
 
-    from protocol import Decoder
+    from gateway._kernels import host_decoder
     from protocol.messages import Telemetry
 
     config = zenoh.Config()
@@ -86,7 +93,7 @@ def relay(pty_path: str, endpoint: str) -> int:
     config.insert_json5("scouting/multicast/enabled", "false")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    decoder = Decoder()
+    decoder = host_decoder()  # the gateway's decoding, done the same way
     with (
         serial.Serial(pty_path, 2_000_000, timeout=0.02) as port,
         zenoh.open(config) as session,
