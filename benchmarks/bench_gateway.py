@@ -30,6 +30,9 @@ subscriber in this process receives its puts, as one receives the gateway's ``im
 Absolute CPU figures do not travel between machines; the ratio does (goal: <= 2).
 
 ``--duration S`` (default 600) sets the measured time; ``--warmup S`` (default 5) is excluded.
+
+``--reader [S]`` (default 10) measures instead the gateway's reader thread in this process
+(:func:`reader`): ``gateway.reader thread_percent=N process_percent=N reads_per_s=N``.
 """
 
 from __future__ import annotations
@@ -114,9 +117,107 @@ def relay(pty_path: str, endpoint: str) -> int:
     return 0
 
 
+def reader(seconds: float) -> int:
+    """The gateway's reader thread alone, in this process: the real Gateway and Zenoh bridge
+    fed the simulator's bytes one 2 ms frame per read, as the pty brings them, with a
+    subscriber on ``imu``; prints the reader thread's CPU and the process's (of one core,
+    after 3 s of warm-up). No pty and no second process: the figure to compare two versions
+    of the reader path with, interleaved, on a busy machine.
+
+        gateway.reader thread_percent=N process_percent=N reads_per_s=N
+    """
+    import tempfile
+
+    import zenoh
+
+    from gateway.runtime import build_gateway
+    from gateway.settings import load_settings
+    from simulator import Board, InProcessLink
+
+    board = InProcessLink(Board(scenario="ship", seed=1, rate_hz=5000, batch=10), realtime=False,
+                          chunk_samples=10)  # fmt: skip
+    reads: list[bytes] = []
+    while len(reads) < int((seconds + 4.0) * 500):  # one frame (10 samples) a read
+        data = board.read(65536, 0.0)
+        if data:
+            reads.append(bytes(data))
+    paced = _PacedReads(reads, period_s=0.002)
+    zenoh_port = _free_port()
+    with tempfile.TemporaryDirectory() as tmp:
+        settings = load_settings({
+            "config_file": str(Path(tmp) / "bench.toml"), "device": "bench",
+            "http": {"host": "127.0.0.1", "port": _free_port()},
+            "zenoh": {"listen": [f"tcp/127.0.0.1:{zenoh_port}"]},
+        })  # fmt: skip
+        gateway = build_gateway(settings, source=(lambda: paced, "paced", None))
+        with (
+            gateway,
+            zenoh.open(_client_config(f"tcp/127.0.0.1:{zenoh_port}")) as session,
+            session.declare_subscriber("stabplat/bench/imu", lambda _: None),
+        ):
+            time.sleep(3.0)
+            tid = _thread_id("stabplat-reader")
+            thread0, cpu0, wall0 = _thread_cpu_s(tid), time.process_time(), time.monotonic()
+            reads0 = gateway.pipeline.counters.reads
+            time.sleep(seconds)
+            span = time.monotonic() - wall0
+            thread_pct = 100.0 * (_thread_cpu_s(tid) - thread0) / span
+            process_pct = 100.0 * (time.process_time() - cpu0) / span
+            reads_per_s = (gateway.pipeline.counters.reads - reads0) / span
+    print(
+        f"gateway.reader thread_percent={thread_pct:.1f} process_percent={process_pct:.1f} "
+        f"reads_per_s={reads_per_s:.0f}"
+    )
+    return 0
+
+
+class _PacedReads:
+    """A transport handing out ``reads`` one per ``period_s``, as a pty brings the frames."""
+
+    def __init__(self, reads: list[bytes], period_s: float) -> None:
+        self._reads = reads
+        self._period_s = period_s
+        self._next = 0
+        self._start: float | None = None
+
+    def read(self, max_bytes: int, timeout: float) -> bytes:
+        if self._start is None:
+            self._start = time.monotonic()
+        if self._next >= len(self._reads):
+            time.sleep(timeout)
+            return b""
+        wait = self._start + self._next * self._period_s - time.monotonic()
+        if wait > 0:
+            time.sleep(min(wait, timeout))
+            if wait > timeout:
+                return b""
+        self._next += 1
+        return self._reads[self._next - 1]
+
+    def write(self, data: bytes) -> None:
+        """The board's answers are not simulated: commands go nowhere."""
+
+    def close(self) -> None:
+        """Nothing to close."""
+
+
+def _thread_id(name: str) -> int:
+    for thread in threading.enumerate():
+        if thread.name == name and thread.native_id is not None:
+            return thread.native_id
+    raise RuntimeError(f"no thread named {name}")
+
+
+def _thread_cpu_s(tid: int) -> float:
+    fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def main(argv: list[str]) -> int:
     if argv[:1] == ["--relay"]:
         return relay(argv[1], argv[2])
+    if argv[:1] == ["--reader"]:
+        return reader(float(argv[1]) if len(argv) > 1 else 10.0)
     parser = argparse.ArgumentParser(prog="stabplat bench gateway", description=__doc__)
     parser.add_argument("--duration", type=float, default=600.0, help="measured seconds")
     parser.add_argument("--warmup", type=float, default=5.0, help="seconds excluded at start")
