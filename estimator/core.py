@@ -104,10 +104,14 @@ def euler_sigma(q: ArrayLike, cov_phi: ArrayLike) -> FloatArray:
     cp = math.sqrt(1.0 - sp * sp)
     roll = math.atan2(-r[1, 2], r[2, 2])
     cr, sr = math.cos(roll), math.sin(roll)
-    m = np.array([[1.0, 0.0, sp], [0.0, cr, -sr * cp], [0.0, sr, cr * cp]])
-    minv = np.linalg.inv(m) if abs(cp) > 1e-6 else np.linalg.pinv(m)
-    cov = minv @ np.asarray(cov_phi, dtype=np.float64) @ minv.T
-    return np.sqrt(np.maximum(np.diag(cov), 0.0))
+    if abs(cp) > 1e-6:
+        # the inverse of [[1, 0, sp], [0, cr, −sr cp], [0, sr, cr cp]] in closed form
+        minv = np.array([[1.0, sp * sr / cp, -sp * cr / cp], [0.0, cr, sr],
+                         [0.0, -sr / cp, cr / cp]])
+    else:  # gimbal lock: roll and azimuth are one axis
+        minv = np.linalg.pinv(np.array([[1.0, 0.0, sp], [0.0, cr, -sr * cp], [0.0, sr, cr * cp]]))
+    var = ((minv @ np.asarray(cov_phi, dtype=np.float64)) * minv).sum(axis=1)  # diag(M⁻¹ C M⁻ᵀ)
+    return np.sqrt(np.maximum(var, 0.0))
 
 
 @dataclass

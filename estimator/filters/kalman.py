@@ -32,6 +32,22 @@ def skew(v: FloatArray) -> FloatArray:
     """``[v×] (3, 3)`` so that ``[v×] w = v × w``."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
+def inv3(m: FloatArray) -> FloatArray:
+    """``m⁻¹`` of a 3 × 3 matrix in closed form (the adjugate over the determinant): the same
+    matrix as ``np.linalg.inv`` to rounding, without its per-call overhead."""
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
+    c00, c01, c02 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * c00 + b * c01 + c * c02
+    if det == 0.0:
+        raise np.linalg.LinAlgError("singular 3 x 3 matrix")
+    r = 1.0 / det
+    return np.array([
+        [c00 * r, (c * h - b * i) * r, (b * f - c * e) * r],
+        [c01 * r, (a * i - c * g) * r, (c * d - a * f) * r],
+        [c02 * r, (b * g - a * h) * r, (a * e - b * d) * r],
+    ])
+
+
 def predict_covariance(p: FloatArray, phi: FloatArray, q: FloatArray) -> FloatArray:
     """``Φ P Φᵀ + Q`` ``(NX, NX)`` for the ``Φ`` of :func:`drift_dynamics`, which differs from
     the identity only in its rows 0:9: only those rows of ``Φ P`` and those columns of
@@ -70,7 +86,13 @@ def schmidt_update(
         k[consider] = 0.0
     x_new = x + k @ (z - h @ x)
     # the Joseph form expanded: (I − KH) P (I − KH)ᵀ + K R Kᵀ = P − K (PHᵀ)ᵀ − PHᵀ Kᵀ + K S Kᵀ,
-    # equal for any K, in products of n × k instead of n × n
-    ks = k @ s
-    p_new = p - k @ ph.T - ph @ k.T + ks @ k.T
-    return x_new, 0.5 * (p_new + p_new.T)
+    # equal for any K, in products of n × k instead of n × n; PHᵀ Kᵀ is (K (PHᵀ)ᵀ)ᵀ, and the
+    # symmetric part ½ (P⁺ + P⁺ᵀ) is taken in place (no n × n temporaries beyond two)
+    kph = k @ ph.T
+    p_new = (k @ s) @ k.T
+    p_new -= kph
+    p_new -= kph.T
+    p_new += p
+    p_new += p_new.T
+    p_new *= 0.5
+    return x_new, p_new

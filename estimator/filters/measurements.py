@@ -47,3 +47,35 @@ def gravity_jacobian(r_mid: FloatArray, f_plat: FloatArray, gravity: float) -> F
     h[:, ACC_BIAS] = r_mid[0:2, :] / gravity
     h[:, ACC_SCALE] = _kron_rows(r_mid[0:2, :], f_plat) / gravity
     return h
+
+
+def gate_and_adapt(
+    z: FloatArray,
+    hph: FloatArray,
+    sig2: float,
+    noise2: float,
+    gravity: float,
+    innovation_var: float,
+    weight: float,
+    gate: float,
+) -> tuple[float, float]:
+    """The robust part of a gravity-direction update: ``(σ² de-weighted, innovation variance)``.
+
+    ``z (2,)`` the innovation, ``hph (2, 2)`` its ``H P Hᵀ``, ``sig2`` (rad²) the noise of each
+    component, ``noise2`` (m²/s⁴) its white-noise share. The Mahalanobis distance
+    ``d² = zᵀ S⁻¹ z`` with ``S = H P Hᵀ + σ² I`` de-weights an outlier (``d > gate``: σ²
+    scaled by ``(d² / gate²)²``, never trusted), and the adaptive noise is a running mean
+    (``weight`` = window / adapt_s, at most 1) of the innovation power beyond what P and the
+    white noise explain, each window's share clipped to ``25 σ²`` so one outlier cannot rule
+    it. The block direction and the low-passed one both use it (docs/estimator.md, "Gravity").
+    """
+    (h00, h01), (_, h11) = hph.tolist()
+    s00, s01, s11 = h00 + sig2, h01, h11 + sig2
+    z0, z1 = float(z[0]), float(z[1])
+    d2 = (s11 * z0 * z0 - 2.0 * s01 * z0 * z1 + s00 * z1 * z1) / (s00 * s11 - s01 * s01)
+    excess_power = 0.5 * (z0 * z0 + z1 * z1) - 0.5 * (h00 + h11) - noise2 / gravity**2
+    cap = 25.0 * max(sig2, 1e-12)
+    innovation_var += weight * (min(max(excess_power, 0.0), cap) - innovation_var)
+    if d2 > gate**2:
+        sig2 *= (d2 / gate**2) ** 2
+    return sig2, innovation_var

@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from .kalman import _kron_rows, skew
+from .kalman import skew
 from .sensor_model import SensorModel
 from .state import (
     _EYE3,
@@ -47,37 +47,57 @@ def drift_dynamics(
     ``rate (3,)`` rad/s and ``specific_force (3,)`` m/s² are the block means (platform).
     Second-order Taylor expansion of ``exp(F Δt)``.
     """
-    dt = float(duration)
     # F is zero outside rows 0:3 (φ) and the diagonal of rows 6:9 (m), so are F Δt and its
-    # square; Φ = I + F Δt + ½ (F Δt)² is filled by those blocks, in the dense sum's order
-    top = np.zeros((3, NX))  # rows 0:3 of F Δt
-    top[:, PHI] = -skew(earth_rate_ref) * dt  # eq. 6: Earth-rate coupling of the error angles
-    top[:, BIAS] = -r_plat_to_ref * dt  # eq. 6: the drifts drive the error angles
+    # square; Φ = I + F Δt + ½ (F Δt)² is the identity plus those blocks (transition_rows)
+    zero = np.zeros(3)
+    top, gm_diag = transition_rows(
+        r_plat_to_ref, earth_rate_ref, duration, model,
+        zero if rate is None else rate, zero if specific_force is None else specific_force)
+    phi = np.eye(NX)
+    phi[PHI, 0:30] += top
+    phi[6, 6] = phi[7, 7] = phi[8, 8] = gm_diag
+    q = np.diag(process_noise_diagonal(duration, model, rate_hz))
+    return phi, q
+
+
+def transition_rows(
+    r_plat_to_ref: FloatArray,
+    earth_rate_ref: FloatArray,
+    duration: float,
+    model: SensorModel,
+    rate: FloatArray,
+    specific_force: FloatArray,
+) -> tuple[FloatArray, float]:
+    """What :func:`drift_dynamics`' ``Φ`` holds beyond the identity, for
+    :func:`~estimator.filters.kalman.predict_covariance_rows`: ``top (3, 30)`` with
+    ``Φ[0:3, 0:30] = I + top`` (F Δt + ½ (F Δt)² of the φ rows; the columns after G are zero)
+    and the diagonal of ``Φ[6:9, 6:9]``. The same terms as ``drift_dynamics``."""
+    dt = float(duration)
+    r = r_plat_to_ref
+    top = np.zeros((3, 30))
+    top[:, PHI] = skew(earth_rate_ref) * -dt
+    top[:, BIAS] = r * -dt
     top[:, GM] = top[:, BIAS]
-    if rate is not None:
-        # δM ω = kron(I, ωᵀ) vec(δM): column block j of -R·kron is -R[:, j] ωᵀ
-        top[:, GYRO_SCALE] = -_kron_rows(r_plat_to_ref, rate) * dt
-    if specific_force is not None:
-        top[:, G_SENS] = -_kron_rows(r_plat_to_ref, specific_force) * dt
-    gm = (-1.0 / model.gyro_gm_tau_s) * dt  # the diagonal of rows 6:9: ṁ = −m/τ
-    # rows 0:3 of (F Δt)²: the φ columns of F Δt times its rows 0:3, and the m columns times
-    # the m diagonal
+    top[:, GYRO_SCALE] = (r[:, :, None] * (rate * -dt)[None, None, :]).reshape(3, 9)
+    top[:, G_SENS] = (r[:, :, None] * (specific_force * -dt)[None, None, :]).reshape(3, 9)
+    gm = (-1.0 / model.gyro_gm_tau_s) * dt
     top_sq = top[:, PHI] @ top
     top_sq[:, GM] += top[:, GM] * gm
-    phi = np.eye(NX)
-    phi[PHI] += top
-    phi[PHI] += 0.5 * top_sq
-    phi[6, 6] = phi[7, 7] = phi[8, 8] = (1.0 + gm) + 0.5 * (gm * gm)
+    top += 0.5 * top_sq
+    return top, (1.0 + gm) + 0.5 * (gm * gm)
+
+
+def process_noise_diagonal(duration: float, model: SensorModel, rate_hz: float) -> FloatArray:
+    """The diagonal ``(NX,)`` of :func:`drift_dynamics`' (diagonal) ``Q``."""
+    dt = float(duration)
     q_b = model.gyro_bias_walk**2 * dt
     q_m = model.gyro_gm_sigma**2 * (1.0 - math.exp(-2.0 * dt / model.gyro_gm_tau_s))
-    # angle random walk, plus the drift noise integrated into attitude inside the step
     q_phi = model.arw(rate_hz) ** 2 * dt + (q_b + q_m) * dt * dt / 3.0
     q_a = (1e-5**2) * dt
-    # pair-term biases wander as the attitude moves the accelerometers' g-coupling
     q_p = model.pair_bias_walk**2 * dt
-    q = np.diag([q_phi] * 3 + [q_b] * 3 + [q_m] * 3 + [q_a] * 3 + [0.0] * 18 + [q_p] * 3
-                + [0.0] * 21)
-    return phi, q
+    return np.array([q_phi] * 3 + [q_b] * 3 + [q_m] * 3 + [q_a] * 3 + [0.0] * 18 + [q_p] * 3
+                    + [0.0] * 21)
+
 
 def _drift_jacobian(f_g: FloatArray) -> FloatArray:
     """``∂(b + m + G f_g)/∂(b, m, vec(G))`` ``(3, 15)``: ``[I, I, kron(I, f_gᵀ)]``."""

@@ -11,12 +11,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import quaternion as quat
+from .._filter_kernels import predict_covariance_jit, schmidt_update_jit
 from ..core import Blocks, Estimator, euler_sigma
 from ..errors import InputError
 from ..tilt import levelling_rotation
-from .kalman import _kron_rows, _matrix_prior, predict_covariance, schmidt_update, skew
-from .measurements import gravity_jacobian, gravity_measurement
-from .process import _drift_jacobian, bias_excitation_rate, drift_dynamics
+from .kalman import (
+    _kron_rows,
+    _matrix_prior,
+    inv3,
+    schmidt_update,
+    skew,
+)
+from .measurements import gate_and_adapt, gravity_jacobian, gravity_measurement
+from .process import (
+    _drift_jacobian,
+    bias_excitation_rate,
+    process_noise_diagonal,
+)
 from .rest import RestWindow, rest_detected
 from .sensor_model import SensorModel, sensor_leads
 from .state import (
@@ -39,6 +50,13 @@ from .state import (
 
 FloatArray = NDArray[np.float64]
 
+
+# the entries of the squared-rate Jacobian that are fixed places (row i: its own pair term)
+_ROW3 = np.arange(3)
+_PAIR_BIAS_COLS = PAIR_BIAS.start + _ROW3
+_PAIR_SCALE_COLS = PAIR_SCALE.start + _ROW3
+_LEAK_ROWS = np.repeat(_ROW3, 3)
+_LEAK_COLS = PAIR_LEAK.start + np.arange(9)
 
 # one measurement: z (k,), H (k, NX) and the diagonal of R (k variances)
 _Measurement = tuple[FloatArray, FloatArray, list[float]]
@@ -147,6 +165,8 @@ class StabplatEstimator(Estimator):
             + _matrix_prior(m.acc_scale_sigma, m.acc_misalignment_sigma)
             + _matrix_prior(on * m.pair_mismatch_sigma, on * m.pair_cross_sigma)
         )
+        self._q_dt = math.nan  # the dt of the cached diagonal of Q
+        self._q_diag = np.zeros(NX)
         self._pair_bias = np.zeros(3)
         self._gsens = np.zeros((3, 3))
         self._f_last = np.array([0.0, 0.0, self.gravity])
@@ -217,19 +237,15 @@ class StabplatEstimator(Estimator):
         self._report_sigma()
 
     def _gravity_update(
-        self,
-        r_mid: FloatArray,
-        f_plat: FloatArray,
-        six: bool,
-        p: FloatArray,
+        self, hz: FloatArray, hph: FloatArray, six: bool
     ) -> _Measurement:
-        """One gravity-direction measurement from the window's mean specific force (ENU)."""
+        """One gravity-direction measurement from the window's mean specific force (ENU);
+        ``hz (2, NX)`` its Jacobian at the block, ``hph (2, 2)`` = ``hz P hzᵀ``."""
         m = self.model
         window = self._g_dt
         f_ref = self._g_sum / max(self._g_n, 1)
         fnorm = math.sqrt(float(f_ref @ f_ref))
         z = f_ref[:2] / fnorm
-        hz = gravity_jacobian(r_mid, f_plat, self.gravity)
         a_sample = m.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
         noise2 = a_sample**2 / max(self._g_n, 1)
         # |f| above 1 g by e means a horizontal acceleration of about √(2 g e) (e beyond noise);
@@ -240,21 +256,9 @@ class StabplatEstimator(Estimator):
         sustained = 2.0 * self.gravity * excess * max(self.accel_corr_s / window, 1.0)
         disturbance2 = max(m.acc_disturbance**2 + sustained, self._innovation_var * self.gravity**2)
         sig2 = (noise2 + disturbance2) / self.gravity**2
-        hph = hz @ p @ hz.T
-        # z S⁻¹ z with S = H P Hᵀ + σ² I (2 × 2, symmetric)
-        s00, s01, s11 = hph[0, 0] + sig2, hph[0, 1], hph[1, 1] + sig2
-        z0, z1 = float(z[0]), float(z[1])
-        d2 = float((s11 * z0 * z0 - 2.0 * s01 * z0 * z1 + s00 * z1 * z1)
-                   / (s00 * s11 - s01 * s01))
-        # adaptive noise: a running mean (τ = adapt_s) of the window innovation power beyond
-        # what the filter explains, each window's share clipped so one outlier cannot rule it
-        trace = float(hph[0, 0] + hph[1, 1])
-        excess_power = 0.5 * float(z @ z) - 0.5 * trace - noise2 / self.gravity**2
-        cap = 25.0 * max(sig2, 1e-12)
-        w = min(window / self.adapt_s, 1.0)
-        self._innovation_var += w * (min(max(excess_power, 0.0), cap) - self._innovation_var)
-        if d2 > self.gravity_gate**2:  # robust: an outlier is de-weighted, never trusted
-            sig2 *= (d2 / self.gravity_gate**2) ** 2
+        sig2, self._innovation_var = gate_and_adapt(
+            z, hph, sig2, noise2, self.gravity, self._innovation_var,
+            min(window / self.adapt_s, 1.0), self.gravity_gate)
         self._g_sum = np.zeros(3)
         self._g_n = 0
         self._g_dt = 0.0
@@ -263,8 +267,8 @@ class StabplatEstimator(Estimator):
 
     def _lowpass_gravity_update(
         self,
-        r_mid: FloatArray,
-        f_plat: FloatArray,
+        hz_block: FloatArray,
+        hph_block: FloatArray,
         six: bool,
         p: FloatArray,
         turn_rate: float,
@@ -273,9 +277,10 @@ class StabplatEstimator(Estimator):
         window: float,
     ) -> tuple[float, _Measurement]:
         """The gravity direction of the specific force low-passed in the estimated ENU frame,
-        from the window's mean ``f_ref (3,)`` (ENU) of ``n_window`` samples over ``window`` s;
-        returns the variance (rad², per horizontal axis) of what the estimate follows when it
-        is used, and the measurement.
+        from the window's mean ``f_ref (3,)`` (ENU) of ``n_window`` samples over ``window`` s
+        (``hz_block``, ``hph_block``: the block direction's Jacobian and ``H P Hᵀ``); returns
+        the variance (rad², per horizontal axis) of what the estimate follows when it is used,
+        and the measurement.
 
         Two first-order stages of ``gravity_lowpass_s / 2`` each: the linear acceleration of a
         body whose velocity stays bounded averages out over seconds in an inertial frame (VQF's
@@ -289,7 +294,6 @@ class StabplatEstimator(Estimator):
         explains sets a floor, and an outlier is de-weighted, as for the block measurement.
         """
         m = self.model
-        hz_block = gravity_jacobian(r_mid, f_plat, self.gravity)
         tau = self.gravity_lowpass_s
         if not self._lp_f:
             self._lp_f = [f_ref.copy(), f_ref.copy()]
@@ -318,8 +322,7 @@ class StabplatEstimator(Estimator):
         # the raw block direction's unexplained power (τ = adapt_s): how hard the body moves
         fb = math.sqrt(float(f_ref @ f_ref))
         zb = f_ref[:2] / fb
-        hphb = hz_block @ p @ hz_block.T
-        raw_power = 0.5 * float(zb @ zb) - 0.5 * float(hphb[0, 0] + hphb[1, 1])
+        raw_power = 0.5 * float(zb @ zb) - 0.5 * float(hph_block[0, 0] + hph_block[1, 1])
         wr = min(window / self.adapt_s, 1.0)
         self._raw_var += wr * (min(max(raw_power, 0.0), 0.25) - self._raw_var)
         disturbance2 = max(m.acc_disturbance**2 + sustained,
@@ -327,18 +330,9 @@ class StabplatEstimator(Estimator):
         resid2 = (self.lp_residual_fraction * self._raw_var
                   + (self.lp_rotation_error * self._lp_w[1] * tau) ** 2)
         sig2 = (noise2 + disturbance2) / self.gravity**2
-        hph = hz @ p @ hz.T
-        s00, s01, s11 = hph[0, 0] + sig2, hph[0, 1], hph[1, 1] + sig2
-        z0, z1 = float(z[0]), float(z[1])
-        d2 = float((s11 * z0 * z0 - 2.0 * s01 * z0 * z1 + s00 * z1 * z1)
-                   / (s00 * s11 - s01 * s01))
-        trace = float(hph[0, 0] + hph[1, 1])
-        excess_power = 0.5 * float(z @ z) - 0.5 * trace - noise2 / self.gravity**2
-        cap = 25.0 * max(sig2, 1e-12)
-        w = min(window / self.adapt_s, 1.0)
-        self._lp_innovation_var += w * (min(max(excess_power, 0.0), cap) - self._lp_innovation_var)
-        if d2 > self.gravity_gate**2:  # robust: an outlier is de-weighted, never trusted
-            sig2 *= (d2 / self.gravity_gate**2) ** 2
+        sig2, self._lp_innovation_var = gate_and_adapt(
+            z, hz @ p @ hz.T, sig2, noise2, self.gravity, self._lp_innovation_var,
+            min(window / self.adapt_s, 1.0), self.gravity_gate)
         # correlated over the low-pass: one update is worth window / (lp_correlation τ)
         sig2 *= max(self.lp_correlation * tau / window, 1.0)
         return resid2, (z, hz, [sig2, sig2])
@@ -500,10 +494,13 @@ class StabplatEstimator(Estimator):
         removed = self._bias + self._gm + self._gsens @ f_plat
         w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
         f_g = f_plat - self._f_ref  # what the G states multiply
-        phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_g)
-        # the covariance predict using Φ's structure; the error state is zero between steps
-        # (fed back after every update), so Φ x stays zero
-        self.kf.P = predict_covariance(self.kf.P, phi, qd)
+        if dt != self._q_dt:  # Q depends on dt alone (constant at a steady sample rate)
+            self._q_dt, self._q_diag = dt, process_noise_diagonal(dt, m, self.rate_hz)
+        # the covariance predict using Φ's structure (drift_dynamics, jitted); the error
+        # state is zero between steps (fed back after every update), so Φ x stays zero
+        self.kf.P = predict_covariance_jit(
+            self.kf.P, r_mid, self.earth_rate_ref, dt, w_mean, f_g, m.gyro_gm_tau_s,
+            self._q_diag)
         self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
         self._f_last = f_plat
         drift_now = self._bias + self._gm + self._gsens @ f_plat
@@ -525,15 +522,17 @@ class StabplatEstimator(Estimator):
         self._g_dt += dt
         self._g_excess += abs(math.sqrt(float(f_grav @ f_grav)) - self._g_ref) * dt
         if self._g_dt >= self.gravity_window_s - 1e-9:
+            hz = gravity_jacobian(r_mid, f_grav, self.gravity)
+            hph = hz @ self.kf.P @ hz.T
             if self.gravity_lowpass_s <= 0.0:
-                return self._gravity_update(r_mid, f_grav, six, self.kf.P)
+                return self._gravity_update(hz, hph, six)
             # both directions, the block's own and the low-passed one; the one whose noise
             # is smaller is used (a quiet platform: the block's; a moving body: the low-pass)
             window = (self._g_sum / max(self._g_n, 1), self._g_n, self._g_dt)
-            block = self._gravity_update(r_mid, f_grav, six, self.kf.P)
+            block = self._gravity_update(hz, hph, six)
             w_turn = blk.w_mean - blk.earth_plat
             resid2, low = self._lowpass_gravity_update(
-                r_mid, f_grav, six, self.kf.P, math.sqrt(float(w_turn @ w_turn)), *window)
+                hz, hph, six, self.kf.P, math.sqrt(float(w_turn @ w_turn)), *window)
             use_low = low[2][0] < block[2][0]
             self._lp_resid2 = resid2 if use_low else 0.0
             return low if use_low else block
@@ -547,23 +546,24 @@ class StabplatEstimator(Estimator):
         # 2. zero-rate update at rest: gyro = Rᵀ ω_ie + drift (eq. 6 with ω_pb = 0)
         quiet = self.use_zero_rate and rest_detected(blocks, b, self._g_ref, m, self.rate_hz)
         self._rest_window.push(quiet, blocks.f_mean[b], blocks.gyro_mean[b], dt)
-        r_t = r_mid.T
+        self.rest = False
+        if not quiet:
+            return None
         cov_d = j @ p[_DRIFT_STATES] @ j.T
         cov_ref = r_mid @ cov_d @ r_mid.T
         # rest is only believed once gravity has pinned the horizontal drift: a servo-held
         # platform then shows gyro − Earth rate ≈ 0 ≠ drift and fails the window's rate test
-        horizontal_known = max(cov_ref[0, 0], cov_ref[1, 1]) < self.rest_drift_sigma**2
-        axes = np.zeros(3, dtype=bool)
-        if quiet and horizontal_known:
-            axes = self._rest_window.rest_axes(
-                earth_plat + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
-                m, self.rate_hz, self.gravity, six, servo_rate=earth_plat,
-            )
+        if not max(cov_ref[0, 0], cov_ref[1, 1]) < self.rest_drift_sigma**2:
+            return None
+        axes = self._rest_window.rest_axes(
+            earth_plat + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
+            m, self.rate_hz, self.gravity, six, servo_rate=earth_plat,
+        )
         self.rest = bool(np.any(axes))
         if self.rest:
             self.rest_blocks += 1
             hz = np.zeros((3, NX))
-            hz[:, PHI] = r_t @ skew(self.earth_rate_ref)  # gyrocompassing term
+            hz[:, PHI] = r_mid.T @ skew(self.earth_rate_ref)  # gyrocompassing term
             hz[:, BIAS] = _EYE3
             hz[:, GM] = _EYE3
             hz[:, G_SENS] = kron_f
@@ -598,11 +598,11 @@ class StabplatEstimator(Estimator):
             hz[:, G_SENS] = jac @ kron_f
             # true rate ≈ (I − δM) w: ∂s_i/∂δM_jk = −2 w_j w_k for j ≠ i
             hz[:, GYRO_SCALE] = _kron_rows(jac, w)
-            hz[:, PAIR_BIAS] = _EYE3
+            hz[_ROW3, _PAIR_BIAS_COLS] = 1.0
             # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
-            hz[:, PAIR_SCALE] = np.diag(squares)
-            for i in range(3):
-                hz[i, PAIR_LEAK.start + 3 * i : PAIR_LEAK.start + 3 * i + 3] = f_leak[i]
+            hz[_ROW3, _PAIR_SCALE_COLS] = squares
+            # pair difference i leaks D_i · Δf / 2L_i: row i of vec(D)
+            hz[_LEAK_ROWS, _LEAK_COLS] = f_leak.reshape(-1)
             # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
             # k) and turn a varying specific force into a pair difference (0.71 % of it): the
             # block mean's share is the states D above; the spread inside a block (vibration
@@ -610,7 +610,7 @@ class StabplatEstimator(Estimator):
             vib = math.sqrt(2.0) * 5e-3 * float(blocks.f_std[b]) / self._two_lever
             r_s = self._pair_term_var / n + vib**2
             innov = blocks.pair_mean[b] - pred
-            s_cov = np.diag(hz @ p @ hz.T) + r_s
+            s_cov = ((hz @ p) * hz).sum(axis=1) + r_s  # diag(H P Hᵀ) + R
             d2 = innov**2 / s_cov
             # robust, like the gravity update: an outlier is de-weighted, never trusted
             r_s = np.where(d2 > 9.0, r_s * (d2 / 9.0) ** 2, r_s)
@@ -627,8 +627,8 @@ class StabplatEstimator(Estimator):
         w_turn = blk.w_mean - blk.earth_plat
         turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
-        x, self.kf.P = schmidt_update(
-            self.kf.x, self.kf.P, zz, hh, np.diag(r_diag), consider)
+        x, self.kf.P = schmidt_update_jit(
+            self.kf.x, self.kf.P, zz, hh, np.array(r_diag), consider)
         return x
 
     def _inject(self, x: FloatArray, q_end: FloatArray, f_plat: FloatArray) -> None:
@@ -642,12 +642,12 @@ class StabplatEstimator(Estimator):
         self._gm = self._gm + x[GM]
         self._acc_bias = self._acc_bias + x[ACC_BIAS]
         self._acc_mat = self._acc_mat + x[ACC_SCALE].reshape(3, 3)
-        self._acc_corr = np.asarray(np.linalg.inv(_EYE3 + self._acc_mat), dtype=np.float64)
+        self._acc_corr = inv3(_EYE3 + self._acc_mat)
         self._dm = self._dm + x[GYRO_SCALE].reshape(3, 3)
         self._gsens = self._gsens + x[G_SENS].reshape(3, 3)
         self._pair_bias = self._pair_bias + x[PAIR_BIAS]
         self._pair_leak = self._pair_leak + x[PAIR_LEAK].reshape(3, 3)
-        self._gain = np.asarray(np.linalg.inv(_EYE3 + self._dm), dtype=np.float64)
+        self._gain = inv3(_EYE3 + self._dm)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
         self._report_sigma()
