@@ -1,10 +1,15 @@
 """Estimator throughput: ``stabplat`` in six-accelerometer mode at 5 kHz beside VQF.
 
-Prints one line, ``estimator.sixacc samples_per_s=N vqf_samples_per_s=M ratio=R``: medians over
-``--repeats`` runs on the same simulated data (a ship scenario, 5 kHz), in this process, one
-core. ``stabplat`` is fed in chunks of ``--chunk`` samples, as the gateway streams it; VQF
-(``vqf.VQF.updateBatch``, its C++ real-time filter) gets the pair-averaged triad in one batch.
-Target (issue 4): N ≥ 200 000 samples/s.
+Prints two lines, medians over ``--repeats`` runs on the same simulated data (a ship scenario,
+5 kHz), in this process, one core:
+
+    estimator.sixacc samples_per_s=N vqf_samples_per_s=M ratio=R
+    estimator.sixacc_chunk50 samples_per_s=N50 ratio=R50
+
+``stabplat`` is fed in chunks of ``--chunk`` samples (first line) and of 50 samples, what the
+gateway hands it per call (second line); VQF (``vqf.VQF.updateBatch``, its C++ real-time
+filter) gets the pair-averaged triad in one batch, and both ratios are to its median of this
+run. Targets (issue 16): N ≥ 200 000 samples/s and R ≥ 0.25.
 """
 from __future__ import annotations
 
@@ -32,14 +37,17 @@ def main(argv: list[str]) -> int:
     lever = tuple(run.meta["lever_arm_m"])
     lat = float(run.meta["latitude_deg"])
 
-    ours: list[float] = []
-    for _ in range(args.repeats):
+    def throughput(chunk: int) -> float:
+        """Samples per second of one run fed ``chunk`` samples per call."""
         est = make_estimator("stabplat", rate_hz=rate, lever_arm_m=lever, latitude_deg=lat)
         start = time.perf_counter()
-        for i in range(0, n, args.chunk):
-            est.update(run.t[i : i + args.chunk], run.gyro[i : i + args.chunk],
-                       run.acc[i : i + args.chunk])
-        ours.append(n / (time.perf_counter() - start))
+        for i in range(0, n, chunk):
+            est.update(run.t[i : i + chunk], run.gyro[i : i + chunk], run.acc[i : i + chunk])
+        return n / (time.perf_counter() - start)
+
+    throughput(args.chunk)  # the kernels compiled or loaded from the cache, not timed
+    ours = [throughput(args.chunk) for _ in range(args.repeats)]
+    small = [throughput(50) for _ in range(args.repeats)]
 
     from vqf import VQF
 
@@ -58,6 +66,8 @@ def main(argv: list[str]) -> int:
         f"estimator.sixacc samples_per_s={n_ours:.0f} vqf_samples_per_s={n_vqf:.0f} "
         f"ratio={n_ours / n_vqf:.3f}"
     )
+    n_small = statistics.median(small)
+    print(f"estimator.sixacc_chunk50 samples_per_s={n_small:.0f} ratio={n_small / n_vqf:.3f}")
     return 0
 
 

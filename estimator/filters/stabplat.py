@@ -165,21 +165,27 @@ class StabplatEstimator(Estimator):
             + _matrix_prior(m.acc_scale_sigma, m.acc_misalignment_sigma)
             + _matrix_prior(on * m.pair_mismatch_sigma, on * m.pair_cross_sigma)
         )
+        self._parts: tuple[FloatArray, FloatArray] | None = None  # _drift_parts, cached
         self._q_dt = math.nan  # the dt of the cached diagonal of Q
         self._q_diag = np.zeros(NX)
-        self._pair_bias = np.zeros(3)
-        self._gsens = np.zeros((3, 3))
+        # the estimates the error state corrects, in its layout (the attitude's slots unused:
+        # the attitude is the quaternion), so that one addition injects them all; the
+        # attributes below are views of it
+        self._nominal = np.zeros(NX)
+        nominal = self._nominal
+        self._pair_bias = nominal[PAIR_BIAS]
+        self._gsens = nominal[G_SENS].reshape(3, 3)
         self._f_last = np.array([0.0, 0.0, self.gravity])
         # consider mode: b is the drift at this specific force, G acts on the change from it
         self._f_ref = np.zeros(3) if self.g_states else np.array([0.0, 0.0, self.gravity])
-        self._dm = np.zeros((3, 3))
-        self._bias = np.zeros(3)
-        self._gm = np.zeros(3)
-        self._acc_bias = np.zeros(3)
+        self._dm = nominal[GYRO_SCALE].reshape(3, 3)
+        self._bias = nominal[BIAS]
+        self._gm = nominal[GM]
+        self._acc_bias = nominal[ACC_BIAS]
         # (I + E)⁻¹ of the estimated accelerometer scale/misalignment E: f = C (acc − a)
-        self._acc_mat = np.zeros((3, 3))
+        self._acc_mat = nominal[ACC_SCALE].reshape(3, 3)
         self._acc_corr = np.eye(3)
-        self._pair_leak = np.zeros((3, 3))
+        self._pair_leak = nominal[PAIR_LEAK].reshape(3, 3)
         self._f_leak_ref = np.array([0.0, 0.0, self.gravity])
         self.rest = False
         self.rest_blocks = 0
@@ -189,9 +195,8 @@ class StabplatEstimator(Estimator):
         self._g_dt = 0.0
         self._g_excess = 0.0
         # the two stages of the gravity low-pass (ENU vectors, and the 2 × NX Jacobians)
-        self._lp_f: list[FloatArray] = []
-        self._lp_h: list[FloatArray] = []
-        self._lp_w: list[float] = []
+        # (rows: the first and the second stage) of [f (3, ENU), vec(H) (2 NX), turn rate]
+        self._lp: FloatArray | None = None
         self._raw_var = 0.0
         self._lp_innovation_var = 0.0
         self._lp_resid2 = 0.0
@@ -295,20 +300,18 @@ class StabplatEstimator(Estimator):
         """
         m = self.model
         tau = self.gravity_lowpass_s
-        if not self._lp_f:
-            self._lp_f = [f_ref.copy(), f_ref.copy()]
-            self._lp_h = [hz_block.copy(), hz_block.copy()]
-            self._lp_w = [turn_rate, turn_rate]
+        # the specific force, its Jacobian and the turn rate pass the same two stages at once
+        now = np.concatenate((f_ref, hz_block.reshape(-1), (turn_rate,)))
+        if self._lp is None:
+            self._lp = np.vstack((now, now))
         else:
             a = 1.0 - math.exp(-2.0 * window / tau)
-            self._lp_f[0] += a * (f_ref - self._lp_f[0])
-            self._lp_f[1] += a * (self._lp_f[0] - self._lp_f[1])
-            self._lp_h[0] += a * (hz_block - self._lp_h[0])
-            self._lp_h[1] += a * (self._lp_h[0] - self._lp_h[1])
-            self._lp_w[0] += a * (turn_rate - self._lp_w[0])
-            self._lp_w[1] += a * (self._lp_w[0] - self._lp_w[1])
-        f_lp = self._lp_f[1]
-        hz = self._lp_h[1].copy()
+            lp = self._lp
+            lp[0] += a * (now - lp[0])
+            lp[1] += a * (lp[0] - lp[1])
+        f_lp = self._lp[1, 0:3]
+        hz = self._lp[1, 3 : 3 + 2 * NX].reshape(2, NX).copy()
+        lp_turn = float(self._lp[1, -1])
         fnorm = math.sqrt(float(f_lp @ f_lp))
         z = f_lp[:2] / fnorm
         a_sample = m.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
@@ -328,7 +331,7 @@ class StabplatEstimator(Estimator):
         disturbance2 = max(m.acc_disturbance**2 + sustained,
                            self._lp_innovation_var * self.gravity**2)
         resid2 = (self.lp_residual_fraction * self._raw_var
-                  + (self.lp_rotation_error * self._lp_w[1] * tau) ** 2)
+                  + (self.lp_rotation_error * lp_turn * tau) ** 2)
         sig2 = (noise2 + disturbance2) / self.gravity**2
         sig2, self._lp_innovation_var = gate_and_adapt(
             z, hz @ p @ hz.T, sig2, noise2, self.gravity, self._lp_innovation_var,
@@ -460,11 +463,14 @@ class StabplatEstimator(Estimator):
     def _drift_parts(self) -> tuple[FloatArray, FloatArray]:
         """Constant and Gauss-Markov drift, and the g-sensitivity, removed sample by sample as
         ``Ĝ (I + Ê)⁻¹ (f − â)``: vibration is removed where it happens, not one block late."""
-        g_acc = self._gsens @ self._acc_corr  # Ĝ acting on the corrected specific force
-        return self._bias + self._gm - g_acc @ self._acc_bias, g_acc
+        if self._parts is None:  # computed once per filter step (the calls between reuse it)
+            g_acc = self._gsens @ self._acc_corr  # Ĝ acting on the corrected specific force
+            self._parts = (self._bias + self._gm - g_acc @ self._acc_bias, g_acc)
+        return self._parts
 
     def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
         """predict → measurements → update → inject (docs/estimator.md)."""
+        self._parts = None  # the drift's parts change with the step
         blk = self._predict(blocks, b, q_mid)
         self._t_elapsed += blk.dt
         if self._t_elapsed <= self.align_s:
@@ -501,7 +507,7 @@ class StabplatEstimator(Estimator):
         self.kf.P = predict_covariance_jit(
             self.kf.P, r_mid, self.earth_rate_ref, dt, w_mean, f_g, m.gyro_gm_tau_s,
             self._q_diag)
-        self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
+        self._gm *= math.exp(-dt / m.gyro_gm_tau_s)
         self._f_last = f_plat
         drift_now = self._bias + self._gm + self._gsens @ f_plat
         j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
@@ -635,18 +641,12 @@ class StabplatEstimator(Estimator):
         """The error state into the nominal one, then reset to zero."""
         correction = quat.exp_map1(x[PHI])
         self._q = quat.multiply1(correction, q_end)
-        if self._lp_f:  # the low-pass state is held in the estimated ENU frame
+        if self._lp is not None:  # the low-pass state is held in the estimated ENU frame
             turn = quat.to_matrix1(correction)
-            self._lp_f = [turn @ v for v in self._lp_f]
-        self._bias = self._bias + x[BIAS]
-        self._gm = self._gm + x[GM]
-        self._acc_bias = self._acc_bias + x[ACC_BIAS]
-        self._acc_mat = self._acc_mat + x[ACC_SCALE].reshape(3, 3)
+            self._lp[:, 0:3] = self._lp[:, 0:3] @ turn.T
+        # b, m, a, δM, G, p, E, D (and k, a consider state: its x is zero) through their views
+        self._nominal[BIAS.start :] += x[BIAS.start :]
         self._acc_corr = inv3(_EYE3 + self._acc_mat)
-        self._dm = self._dm + x[GYRO_SCALE].reshape(3, 3)
-        self._gsens = self._gsens + x[G_SENS].reshape(3, 3)
-        self._pair_bias = self._pair_bias + x[PAIR_BIAS]
-        self._pair_leak = self._pair_leak + x[PAIR_LEAK].reshape(3, 3)
         self._gain = inv3(_EYE3 + self._dm)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
