@@ -35,6 +35,7 @@ _children: list[subprocess.Popen[bytes]] = []  # running now (stop_children ends
 # estimator's: gateway._kernels is the gateway group's)
 GROUPS: dict[str, str] = {
     "estimator": "estimator._kernels",
+    "estimator_filter": "estimator._filter_kernels",  # estimator3: the estimator warm-up fills it
     "simulator": "simulator._kernels",
     "gateway": "gateway._kernels",
 }

@@ -19,7 +19,6 @@ from .kalman import (
     _kron_rows,
     _matrix_prior,
     inv3,
-    schmidt_update,
     skew,
 )
 from .measurements import gate_and_adapt, gravity_jacobian, gravity_measurement
@@ -57,6 +56,8 @@ _PAIR_BIAS_COLS = PAIR_BIAS.start + _ROW3
 _PAIR_SCALE_COLS = PAIR_SCALE.start + _ROW3
 _LEAK_ROWS = np.repeat(_ROW3, 3)
 _LEAK_COLS = PAIR_LEAK.start + np.arange(9)
+
+_NO_CONSIDER = np.zeros(NX, dtype=bool)
 
 # one measurement: z (k,), H (k, NX) and the diagonal of R (k variances)
 _Measurement = tuple[FloatArray, FloatArray, list[float]]
@@ -377,9 +378,10 @@ class StabplatEstimator(Estimator):
             self._learn_from_alignment(six, int(blocks.count[b]), q_end)
             p[0, 0] = p[1, 1] = math.radians(10.0) ** 2
             _, hz, _ = gravity_measurement(f_plat, self._q, self.gravity)
-            # the nominal is already level: keep only the covariance
-            _, self.kf.P = schmidt_update(np.zeros(NX), self.kf.P, np.zeros(2), hz,
-                                          np.eye(2) * max(var, 1e-12))
+            # the nominal is already level: keep only the covariance (the same kernel as the
+            # running updates, so that a warm-up through the alignment compiles it)
+            _, self.kf.P = schmidt_update_jit(np.zeros(NX), self.kf.P, np.zeros(2), hz,
+                                              np.full(2, max(var, 1e-12)), _NO_CONSIDER)
         self._report_sigma()
 
     def _learn_from_alignment(self, six: bool, per_block: int, q: FloatArray) -> None:
