@@ -139,6 +139,9 @@ class StabplatEstimator(Estimator):
         self.g_states = bool(params.pop("g_sensitivity_states", False))
         self.initial_tilt_sigma = math.radians(float(params.pop("initial_tilt_sigma_deg", 5.0)))
         self.leak_states = bool(params.pop("pair_leak_states", True))
+        # the time over which the turn rate that releases the accelerometer bias is averaged,
+        # s (0: each block's own rate; docs/estimator.md, "Error growth over 15 minutes")
+        self.bias_turn_mean_s = float(params.pop("bias_turn_mean_s", 0.0))
         # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
         if bool(params.pop("lag_compensation", True)):
             self._lead_gyro, self._lead_acc = sensor_leads(self.model, self.rate_hz)
@@ -213,6 +216,7 @@ class StabplatEstimator(Estimator):
         self._g_ref = self.gravity
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
+        self._turn_mean = np.zeros(3)  # rad/s, the turn rate low-passed over bias_turn_mean_s
         # per-sample noise variance of each pair term s_i = Δa_i / (2 L_i) and of the gyros
         self._two_lever = 2.0 * self.lever_arm_m
         self._pair_term_var = (math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / self._two_lever) ** 2
@@ -632,7 +636,14 @@ class StabplatEstimator(Estimator):
         r_diag = [r for mz in measurements for r in mz[2]]
         # the accelerometer bias is learnt only while the platform turns fast enough to tell
         # it from a tilt error (bias_excitation_rate); otherwise it is a consider state
+        # with bias_turn_mean_s > 0, the rotation rate's mean over that time, not the block's:
+        # an oscillation (a ship's roll) turns the bias by no net angle, and its lever-arm
+        # accelerations, in phase with it, are learnt as bias (docs/estimator.md)
         w_turn = blk.w_mean - blk.earth_plat
+        if self.bias_turn_mean_s > 0.0:
+            a = min(blk.dt / self.bias_turn_mean_s, 1.0)
+            self._turn_mean += a * (w_turn - self._turn_mean)
+            w_turn = self._turn_mean
         turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update_jit(
