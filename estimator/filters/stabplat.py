@@ -101,7 +101,9 @@ class StabplatEstimator(Estimator):
     ``zero_rate`` (bool, rest updates), ``squared_rate`` (bool, pair-difference updates),
     ``initial_tilt_sigma_deg``, ``g_sensitivity_states`` (bool, G estimated instead of
     considered), ``pair_leak_states`` (bool, the leakage states D), ``lag_compensation``
-    (bool, undo the sensors' output filters), and the tuning-free windows of
+    (bool, undo the sensors' output filters), ``bias_turn_mean_s`` (the time over which the
+    turn rate that releases the accelerometer bias is averaged; 0, the default: each block's
+    own), and the tuning-free windows of
     docs/estimator.md (``rest_window_s``, ``adapt_s``, ...).
     """
 
