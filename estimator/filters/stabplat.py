@@ -11,12 +11,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import quaternion as quat
+from .._filter_kernels import predict_covariance_jit, schmidt_update_jit
 from ..core import Blocks, Estimator, euler_sigma
 from ..errors import InputError
 from ..tilt import levelling_rotation
-from .kalman import _kron_rows, _matrix_prior, predict_covariance, schmidt_update, skew
-from .measurements import gravity_jacobian, gravity_measurement
-from .process import _drift_jacobian, bias_excitation_rate, drift_dynamics
+from .kalman import (
+    _kron_rows,
+    _matrix_prior,
+    inv3,
+    skew,
+)
+from .measurements import gate_and_adapt, gravity_jacobian, gravity_measurement
+from .process import (
+    _drift_jacobian,
+    bias_excitation_rate,
+    process_noise_diagonal,
+)
 from .rest import RestWindow, rest_detected
 from .sensor_model import SensorModel, sensor_leads
 from .state import (
@@ -39,6 +49,15 @@ from .state import (
 
 FloatArray = NDArray[np.float64]
 
+
+# the entries of the squared-rate Jacobian that are fixed places (row i: its own pair term)
+_ROW3 = np.arange(3)
+_PAIR_BIAS_COLS = PAIR_BIAS.start + _ROW3
+_PAIR_SCALE_COLS = PAIR_SCALE.start + _ROW3
+_LEAK_ROWS = np.repeat(_ROW3, 3)
+_LEAK_COLS = PAIR_LEAK.start + np.arange(9)
+
+_NO_CONSIDER = np.zeros(NX, dtype=bool)
 
 # one measurement: z (k,), H (k, NX) and the diagonal of R (k variances)
 _Measurement = tuple[FloatArray, FloatArray, list[float]]
@@ -82,7 +101,9 @@ class StabplatEstimator(Estimator):
     ``zero_rate`` (bool, rest updates), ``squared_rate`` (bool, pair-difference updates),
     ``initial_tilt_sigma_deg``, ``g_sensitivity_states`` (bool, G estimated instead of
     considered), ``pair_leak_states`` (bool, the leakage states D), ``lag_compensation``
-    (bool, undo the sensors' output filters), and the tuning-free windows of
+    (bool, undo the sensors' output filters), ``bias_turn_mean_s`` (the time over which the
+    turn rate that releases the accelerometer bias is averaged; 0, the default: each block's
+    own), and the tuning-free windows of
     docs/estimator.md (``rest_window_s``, ``adapt_s``, ...).
     """
 
@@ -120,6 +141,9 @@ class StabplatEstimator(Estimator):
         self.g_states = bool(params.pop("g_sensitivity_states", False))
         self.initial_tilt_sigma = math.radians(float(params.pop("initial_tilt_sigma_deg", 5.0)))
         self.leak_states = bool(params.pop("pair_leak_states", True))
+        # the time over which the turn rate that releases the accelerometer bias is averaged,
+        # s (0: each block's own rate; docs/estimator.md, "Error growth over 15 minutes")
+        self.bias_turn_mean_s = float(params.pop("bias_turn_mean_s", 0.0))
         # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
         if bool(params.pop("lag_compensation", True)):
             self._lead_gyro, self._lead_acc = sensor_leads(self.model, self.rate_hz)
@@ -147,19 +171,27 @@ class StabplatEstimator(Estimator):
             + _matrix_prior(m.acc_scale_sigma, m.acc_misalignment_sigma)
             + _matrix_prior(on * m.pair_mismatch_sigma, on * m.pair_cross_sigma)
         )
-        self._pair_bias = np.zeros(3)
-        self._gsens = np.zeros((3, 3))
+        self._parts: tuple[FloatArray, FloatArray] | None = None  # _drift_parts, cached
+        self._q_dt = math.nan  # the dt of the cached diagonal of Q
+        self._q_diag = np.zeros(NX)
+        # the estimates the error state corrects, in its layout (the attitude's slots unused:
+        # the attitude is the quaternion), so that one addition injects them all; the
+        # attributes below are views of it
+        self._nominal = np.zeros(NX)
+        nominal = self._nominal
+        self._pair_bias = nominal[PAIR_BIAS]
+        self._gsens = nominal[G_SENS].reshape(3, 3)
         self._f_last = np.array([0.0, 0.0, self.gravity])
         # consider mode: b is the drift at this specific force, G acts on the change from it
         self._f_ref = np.zeros(3) if self.g_states else np.array([0.0, 0.0, self.gravity])
-        self._dm = np.zeros((3, 3))
-        self._bias = np.zeros(3)
-        self._gm = np.zeros(3)
-        self._acc_bias = np.zeros(3)
+        self._dm = nominal[GYRO_SCALE].reshape(3, 3)
+        self._bias = nominal[BIAS]
+        self._gm = nominal[GM]
+        self._acc_bias = nominal[ACC_BIAS]
         # (I + E)⁻¹ of the estimated accelerometer scale/misalignment E: f = C (acc − a)
-        self._acc_mat = np.zeros((3, 3))
+        self._acc_mat = nominal[ACC_SCALE].reshape(3, 3)
         self._acc_corr = np.eye(3)
-        self._pair_leak = np.zeros((3, 3))
+        self._pair_leak = nominal[PAIR_LEAK].reshape(3, 3)
         self._f_leak_ref = np.array([0.0, 0.0, self.gravity])
         self.rest = False
         self.rest_blocks = 0
@@ -169,9 +201,8 @@ class StabplatEstimator(Estimator):
         self._g_dt = 0.0
         self._g_excess = 0.0
         # the two stages of the gravity low-pass (ENU vectors, and the 2 × NX Jacobians)
-        self._lp_f: list[FloatArray] = []
-        self._lp_h: list[FloatArray] = []
-        self._lp_w: list[float] = []
+        # (rows: the first and the second stage) of [f (3, ENU), vec(H) (2 NX), turn rate]
+        self._lp: FloatArray | None = None
         self._raw_var = 0.0
         self._lp_innovation_var = 0.0
         self._lp_resid2 = 0.0
@@ -187,6 +218,7 @@ class StabplatEstimator(Estimator):
         self._g_ref = self.gravity
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
+        self._turn_mean = np.zeros(3)  # rad/s, the turn rate low-passed over bias_turn_mean_s
         # per-sample noise variance of each pair term s_i = Δa_i / (2 L_i) and of the gyros
         self._two_lever = 2.0 * self.lever_arm_m
         self._pair_term_var = (math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / self._two_lever) ** 2
@@ -217,19 +249,15 @@ class StabplatEstimator(Estimator):
         self._report_sigma()
 
     def _gravity_update(
-        self,
-        r_mid: FloatArray,
-        f_plat: FloatArray,
-        six: bool,
-        p: FloatArray,
+        self, hz: FloatArray, hph: FloatArray, six: bool
     ) -> _Measurement:
-        """One gravity-direction measurement from the window's mean specific force (ENU)."""
+        """One gravity-direction measurement from the window's mean specific force (ENU);
+        ``hz (2, NX)`` its Jacobian at the block, ``hph (2, 2)`` = ``hz P hzᵀ``."""
         m = self.model
         window = self._g_dt
         f_ref = self._g_sum / max(self._g_n, 1)
         fnorm = math.sqrt(float(f_ref @ f_ref))
         z = f_ref[:2] / fnorm
-        hz = gravity_jacobian(r_mid, f_plat, self.gravity)
         a_sample = m.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
         noise2 = a_sample**2 / max(self._g_n, 1)
         # |f| above 1 g by e means a horizontal acceleration of about √(2 g e) (e beyond noise);
@@ -240,21 +268,9 @@ class StabplatEstimator(Estimator):
         sustained = 2.0 * self.gravity * excess * max(self.accel_corr_s / window, 1.0)
         disturbance2 = max(m.acc_disturbance**2 + sustained, self._innovation_var * self.gravity**2)
         sig2 = (noise2 + disturbance2) / self.gravity**2
-        hph = hz @ p @ hz.T
-        # z S⁻¹ z with S = H P Hᵀ + σ² I (2 × 2, symmetric)
-        s00, s01, s11 = hph[0, 0] + sig2, hph[0, 1], hph[1, 1] + sig2
-        z0, z1 = float(z[0]), float(z[1])
-        d2 = float((s11 * z0 * z0 - 2.0 * s01 * z0 * z1 + s00 * z1 * z1)
-                   / (s00 * s11 - s01 * s01))
-        # adaptive noise: a running mean (τ = adapt_s) of the window innovation power beyond
-        # what the filter explains, each window's share clipped so one outlier cannot rule it
-        trace = float(hph[0, 0] + hph[1, 1])
-        excess_power = 0.5 * float(z @ z) - 0.5 * trace - noise2 / self.gravity**2
-        cap = 25.0 * max(sig2, 1e-12)
-        w = min(window / self.adapt_s, 1.0)
-        self._innovation_var += w * (min(max(excess_power, 0.0), cap) - self._innovation_var)
-        if d2 > self.gravity_gate**2:  # robust: an outlier is de-weighted, never trusted
-            sig2 *= (d2 / self.gravity_gate**2) ** 2
+        sig2, self._innovation_var = gate_and_adapt(
+            z, hph, sig2, noise2, self.gravity, self._innovation_var,
+            min(window / self.adapt_s, 1.0), self.gravity_gate)
         self._g_sum = np.zeros(3)
         self._g_n = 0
         self._g_dt = 0.0
@@ -263,8 +279,8 @@ class StabplatEstimator(Estimator):
 
     def _lowpass_gravity_update(
         self,
-        r_mid: FloatArray,
-        f_plat: FloatArray,
+        hz_block: FloatArray,
+        hph_block: FloatArray,
         six: bool,
         p: FloatArray,
         turn_rate: float,
@@ -273,9 +289,10 @@ class StabplatEstimator(Estimator):
         window: float,
     ) -> tuple[float, _Measurement]:
         """The gravity direction of the specific force low-passed in the estimated ENU frame,
-        from the window's mean ``f_ref (3,)`` (ENU) of ``n_window`` samples over ``window`` s;
-        returns the variance (rad², per horizontal axis) of what the estimate follows when it
-        is used, and the measurement.
+        from the window's mean ``f_ref (3,)`` (ENU) of ``n_window`` samples over ``window`` s
+        (``hz_block``, ``hph_block``: the block direction's Jacobian and ``H P Hᵀ``); returns
+        the variance (rad², per horizontal axis) of what the estimate follows when it is used,
+        and the measurement.
 
         Two first-order stages of ``gravity_lowpass_s / 2`` each: the linear acceleration of a
         body whose velocity stays bounded averages out over seconds in an inertial frame (VQF's
@@ -289,22 +306,19 @@ class StabplatEstimator(Estimator):
         explains sets a floor, and an outlier is de-weighted, as for the block measurement.
         """
         m = self.model
-        hz_block = gravity_jacobian(r_mid, f_plat, self.gravity)
         tau = self.gravity_lowpass_s
-        if not self._lp_f:
-            self._lp_f = [f_ref.copy(), f_ref.copy()]
-            self._lp_h = [hz_block.copy(), hz_block.copy()]
-            self._lp_w = [turn_rate, turn_rate]
+        # the specific force, its Jacobian and the turn rate pass the same two stages at once
+        now = np.concatenate((f_ref, hz_block.reshape(-1), (turn_rate,)))
+        if self._lp is None:
+            self._lp = np.vstack((now, now))
         else:
             a = 1.0 - math.exp(-2.0 * window / tau)
-            self._lp_f[0] += a * (f_ref - self._lp_f[0])
-            self._lp_f[1] += a * (self._lp_f[0] - self._lp_f[1])
-            self._lp_h[0] += a * (hz_block - self._lp_h[0])
-            self._lp_h[1] += a * (self._lp_h[0] - self._lp_h[1])
-            self._lp_w[0] += a * (turn_rate - self._lp_w[0])
-            self._lp_w[1] += a * (self._lp_w[0] - self._lp_w[1])
-        f_lp = self._lp_f[1]
-        hz = self._lp_h[1].copy()
+            lp = self._lp
+            lp[0] += a * (now - lp[0])
+            lp[1] += a * (lp[0] - lp[1])
+        f_lp = self._lp[1, 0:3]
+        hz = self._lp[1, 3 : 3 + 2 * NX].reshape(2, NX).copy()
+        lp_turn = float(self._lp[1, -1])
         fnorm = math.sqrt(float(f_lp @ f_lp))
         z = f_lp[:2] / fnorm
         a_sample = m.acc_sigma(self.rate_hz) / (math.sqrt(2.0) if six else 1.0)
@@ -318,27 +332,17 @@ class StabplatEstimator(Estimator):
         # the raw block direction's unexplained power (τ = adapt_s): how hard the body moves
         fb = math.sqrt(float(f_ref @ f_ref))
         zb = f_ref[:2] / fb
-        hphb = hz_block @ p @ hz_block.T
-        raw_power = 0.5 * float(zb @ zb) - 0.5 * float(hphb[0, 0] + hphb[1, 1])
+        raw_power = 0.5 * float(zb @ zb) - 0.5 * float(hph_block[0, 0] + hph_block[1, 1])
         wr = min(window / self.adapt_s, 1.0)
         self._raw_var += wr * (min(max(raw_power, 0.0), 0.25) - self._raw_var)
         disturbance2 = max(m.acc_disturbance**2 + sustained,
                            self._lp_innovation_var * self.gravity**2)
         resid2 = (self.lp_residual_fraction * self._raw_var
-                  + (self.lp_rotation_error * self._lp_w[1] * tau) ** 2)
+                  + (self.lp_rotation_error * lp_turn * tau) ** 2)
         sig2 = (noise2 + disturbance2) / self.gravity**2
-        hph = hz @ p @ hz.T
-        s00, s01, s11 = hph[0, 0] + sig2, hph[0, 1], hph[1, 1] + sig2
-        z0, z1 = float(z[0]), float(z[1])
-        d2 = float((s11 * z0 * z0 - 2.0 * s01 * z0 * z1 + s00 * z1 * z1)
-                   / (s00 * s11 - s01 * s01))
-        trace = float(hph[0, 0] + hph[1, 1])
-        excess_power = 0.5 * float(z @ z) - 0.5 * trace - noise2 / self.gravity**2
-        cap = 25.0 * max(sig2, 1e-12)
-        w = min(window / self.adapt_s, 1.0)
-        self._lp_innovation_var += w * (min(max(excess_power, 0.0), cap) - self._lp_innovation_var)
-        if d2 > self.gravity_gate**2:  # robust: an outlier is de-weighted, never trusted
-            sig2 *= (d2 / self.gravity_gate**2) ** 2
+        sig2, self._lp_innovation_var = gate_and_adapt(
+            z, hz @ p @ hz.T, sig2, noise2, self.gravity, self._lp_innovation_var,
+            min(window / self.adapt_s, 1.0), self.gravity_gate)
         # correlated over the low-pass: one update is worth window / (lp_correlation τ)
         sig2 *= max(self.lp_correlation * tau / window, 1.0)
         return resid2, (z, hz, [sig2, sig2])
@@ -380,9 +384,10 @@ class StabplatEstimator(Estimator):
             self._learn_from_alignment(six, int(blocks.count[b]), q_end)
             p[0, 0] = p[1, 1] = math.radians(10.0) ** 2
             _, hz, _ = gravity_measurement(f_plat, self._q, self.gravity)
-            # the nominal is already level: keep only the covariance
-            _, self.kf.P = schmidt_update(np.zeros(NX), self.kf.P, np.zeros(2), hz,
-                                          np.eye(2) * max(var, 1e-12))
+            # the nominal is already level: keep only the covariance (the same kernel as the
+            # running updates, so that a warm-up through the alignment compiles it)
+            _, self.kf.P = schmidt_update_jit(np.zeros(NX), self.kf.P, np.zeros(2), hz,
+                                              np.full(2, max(var, 1e-12)), _NO_CONSIDER)
         self._report_sigma()
 
     def _learn_from_alignment(self, six: bool, per_block: int, q: FloatArray) -> None:
@@ -466,11 +471,14 @@ class StabplatEstimator(Estimator):
     def _drift_parts(self) -> tuple[FloatArray, FloatArray]:
         """Constant and Gauss-Markov drift, and the g-sensitivity, removed sample by sample as
         ``Ĝ (I + Ê)⁻¹ (f − â)``: vibration is removed where it happens, not one block late."""
-        g_acc = self._gsens @ self._acc_corr  # Ĝ acting on the corrected specific force
-        return self._bias + self._gm - g_acc @ self._acc_bias, g_acc
+        if self._parts is None:  # computed once per filter step (the calls between reuse it)
+            g_acc = self._gsens @ self._acc_corr  # Ĝ acting on the corrected specific force
+            self._parts = (self._bias + self._gm - g_acc @ self._acc_bias, g_acc)
+        return self._parts
 
     def _step(self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray) -> None:
         """predict → measurements → update → inject (docs/estimator.md)."""
+        self._parts = None  # the drift's parts change with the step
         blk = self._predict(blocks, b, q_mid)
         self._t_elapsed += blk.dt
         if self._t_elapsed <= self.align_s:
@@ -500,11 +508,14 @@ class StabplatEstimator(Estimator):
         removed = self._bias + self._gm + self._gsens @ f_plat
         w_mean = self._gain @ (blocks.gyro_mean[b] - removed)
         f_g = f_plat - self._f_ref  # what the G states multiply
-        phi, qd = drift_dynamics(r_mid, self.earth_rate_ref, dt, m, self.rate_hz, w_mean, f_g)
-        # the covariance predict using Φ's structure; the error state is zero between steps
-        # (fed back after every update), so Φ x stays zero
-        self.kf.P = predict_covariance(self.kf.P, phi, qd)
-        self._gm = self._gm * math.exp(-dt / m.gyro_gm_tau_s)
+        if dt != self._q_dt:  # Q depends on dt alone (constant at a steady sample rate)
+            self._q_dt, self._q_diag = dt, process_noise_diagonal(dt, m, self.rate_hz)
+        # the covariance predict using Φ's structure (drift_dynamics, jitted); the error
+        # state is zero between steps (fed back after every update), so Φ x stays zero
+        self.kf.P = predict_covariance_jit(
+            self.kf.P, r_mid, self.earth_rate_ref, dt, w_mean, f_g, m.gyro_gm_tau_s,
+            self._q_diag)
+        self._gm *= math.exp(-dt / m.gyro_gm_tau_s)
         self._f_last = f_plat
         drift_now = self._bias + self._gm + self._gsens @ f_plat
         j = _drift_jacobian(f_g)  # ∂drift/∂(b, m, vec(G))
@@ -525,15 +536,17 @@ class StabplatEstimator(Estimator):
         self._g_dt += dt
         self._g_excess += abs(math.sqrt(float(f_grav @ f_grav)) - self._g_ref) * dt
         if self._g_dt >= self.gravity_window_s - 1e-9:
+            hz = gravity_jacobian(r_mid, f_grav, self.gravity)
+            hph = hz @ self.kf.P @ hz.T
             if self.gravity_lowpass_s <= 0.0:
-                return self._gravity_update(r_mid, f_grav, six, self.kf.P)
+                return self._gravity_update(hz, hph, six)
             # both directions, the block's own and the low-passed one; the one whose noise
             # is smaller is used (a quiet platform: the block's; a moving body: the low-pass)
             window = (self._g_sum / max(self._g_n, 1), self._g_n, self._g_dt)
-            block = self._gravity_update(r_mid, f_grav, six, self.kf.P)
+            block = self._gravity_update(hz, hph, six)
             w_turn = blk.w_mean - blk.earth_plat
             resid2, low = self._lowpass_gravity_update(
-                r_mid, f_grav, six, self.kf.P, math.sqrt(float(w_turn @ w_turn)), *window)
+                hz, hph, six, self.kf.P, math.sqrt(float(w_turn @ w_turn)), *window)
             use_low = low[2][0] < block[2][0]
             self._lp_resid2 = resid2 if use_low else 0.0
             return low if use_low else block
@@ -547,23 +560,24 @@ class StabplatEstimator(Estimator):
         # 2. zero-rate update at rest: gyro = Rᵀ ω_ie + drift (eq. 6 with ω_pb = 0)
         quiet = self.use_zero_rate and rest_detected(blocks, b, self._g_ref, m, self.rate_hz)
         self._rest_window.push(quiet, blocks.f_mean[b], blocks.gyro_mean[b], dt)
-        r_t = r_mid.T
+        self.rest = False
+        if not quiet:
+            return None
         cov_d = j @ p[_DRIFT_STATES] @ j.T
         cov_ref = r_mid @ cov_d @ r_mid.T
         # rest is only believed once gravity has pinned the horizontal drift: a servo-held
         # platform then shows gyro − Earth rate ≈ 0 ≠ drift and fails the window's rate test
-        horizontal_known = max(cov_ref[0, 0], cov_ref[1, 1]) < self.rest_drift_sigma**2
-        axes = np.zeros(3, dtype=bool)
-        if quiet and horizontal_known:
-            axes = self._rest_window.rest_axes(
-                earth_plat + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
-                m, self.rate_hz, self.gravity, six, servo_rate=earth_plat,
-            )
+        if not max(cov_ref[0, 0], cov_ref[1, 1]) < self.rest_drift_sigma**2:
+            return None
+        axes = self._rest_window.rest_axes(
+            earth_plat + drift_now, np.sqrt(np.maximum(np.diag(cov_d), 0.0)),
+            m, self.rate_hz, self.gravity, six, servo_rate=earth_plat,
+        )
         self.rest = bool(np.any(axes))
         if self.rest:
             self.rest_blocks += 1
             hz = np.zeros((3, NX))
-            hz[:, PHI] = r_t @ skew(self.earth_rate_ref)  # gyrocompassing term
+            hz[:, PHI] = r_mid.T @ skew(self.earth_rate_ref)  # gyrocompassing term
             hz[:, BIAS] = _EYE3
             hz[:, GM] = _EYE3
             hz[:, G_SENS] = kron_f
@@ -598,11 +612,11 @@ class StabplatEstimator(Estimator):
             hz[:, G_SENS] = jac @ kron_f
             # true rate ≈ (I − δM) w: ∂s_i/∂δM_jk = −2 w_j w_k for j ≠ i
             hz[:, GYRO_SCALE] = _kron_rows(jac, w)
-            hz[:, PAIR_BIAS] = _EYE3
+            hz[_ROW3, _PAIR_BIAS_COLS] = 1.0
             # a pair term's scale error k_i: s_i = (1 + k_i) Σ_{j≠i} ω_j² + p_i
-            hz[:, PAIR_SCALE] = np.diag(squares)
-            for i in range(3):
-                hz[i, PAIR_LEAK.start + 3 * i : PAIR_LEAK.start + 3 * i + 3] = f_leak[i]
+            hz[_ROW3, _PAIR_SCALE_COLS] = squares
+            # pair difference i leaks D_i · Δf / 2L_i: row i of vec(D)
+            hz[_LEAK_ROWS, _LEAK_COLS] = f_leak.reshape(-1)
             # the accelerometers' own scale errors (0.5 % each) scale s (the consider states
             # k) and turn a varying specific force into a pair difference (0.71 % of it): the
             # block mean's share is the states D above; the spread inside a block (vibration
@@ -610,7 +624,7 @@ class StabplatEstimator(Estimator):
             vib = math.sqrt(2.0) * 5e-3 * float(blocks.f_std[b]) / self._two_lever
             r_s = self._pair_term_var / n + vib**2
             innov = blocks.pair_mean[b] - pred
-            s_cov = np.diag(hz @ p @ hz.T) + r_s
+            s_cov = ((hz @ p) * hz).sum(axis=1) + r_s  # diag(H P Hᵀ) + R
             d2 = innov**2 / s_cov
             # robust, like the gravity update: an outlier is de-weighted, never trusted
             r_s = np.where(d2 > 9.0, r_s * (d2 / 9.0) ** 2, r_s)
@@ -624,30 +638,31 @@ class StabplatEstimator(Estimator):
         r_diag = [r for mz in measurements for r in mz[2]]
         # the accelerometer bias is learnt only while the platform turns fast enough to tell
         # it from a tilt error (bias_excitation_rate); otherwise it is a consider state
+        # with bias_turn_mean_s > 0, the rotation rate's mean over that time, not the block's:
+        # an oscillation (a ship's roll) turns the bias by no net angle, and its lever-arm
+        # accelerations, in phase with it, are learnt as bias (docs/estimator.md)
         w_turn = blk.w_mean - blk.earth_plat
+        if self.bias_turn_mean_s > 0.0:
+            a = min(blk.dt / self.bias_turn_mean_s, 1.0)
+            self._turn_mean += a * (w_turn - self._turn_mean)
+            w_turn = self._turn_mean
         turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
-        x, self.kf.P = schmidt_update(
-            self.kf.x, self.kf.P, zz, hh, np.diag(r_diag), consider)
+        x, self.kf.P = schmidt_update_jit(
+            self.kf.x, self.kf.P, zz, hh, np.array(r_diag), consider)
         return x
 
     def _inject(self, x: FloatArray, q_end: FloatArray, f_plat: FloatArray) -> None:
         """The error state into the nominal one, then reset to zero."""
         correction = quat.exp_map1(x[PHI])
         self._q = quat.multiply1(correction, q_end)
-        if self._lp_f:  # the low-pass state is held in the estimated ENU frame
+        if self._lp is not None:  # the low-pass state is held in the estimated ENU frame
             turn = quat.to_matrix1(correction)
-            self._lp_f = [turn @ v for v in self._lp_f]
-        self._bias = self._bias + x[BIAS]
-        self._gm = self._gm + x[GM]
-        self._acc_bias = self._acc_bias + x[ACC_BIAS]
-        self._acc_mat = self._acc_mat + x[ACC_SCALE].reshape(3, 3)
-        self._acc_corr = np.asarray(np.linalg.inv(_EYE3 + self._acc_mat), dtype=np.float64)
-        self._dm = self._dm + x[GYRO_SCALE].reshape(3, 3)
-        self._gsens = self._gsens + x[G_SENS].reshape(3, 3)
-        self._pair_bias = self._pair_bias + x[PAIR_BIAS]
-        self._pair_leak = self._pair_leak + x[PAIR_LEAK].reshape(3, 3)
-        self._gain = np.asarray(np.linalg.inv(_EYE3 + self._dm), dtype=np.float64)
+            self._lp[:, 0:3] = self._lp[:, 0:3] @ turn.T
+        # b, m, a, δM, G, p, E, D (and k, a consider state: its x is zero) through their views
+        self._nominal[BIAS.start :] += x[BIAS.start :]
+        self._acc_corr = inv3(_EYE3 + self._acc_mat)
+        self._gain = inv3(_EYE3 + self._dm)
         self.kf.x[:] = 0.0
         self._drift = self._bias + self._gm + self._gsens @ f_plat
         self._report_sigma()
