@@ -6,6 +6,10 @@ whose ack does not come within its timeout (with a new sequence number), and aft
 retry reports it as failed through its future. It also sends the heartbeat at a fixed rate;
 heartbeats are acked too but never retried (the next one is on its way).
 
+A command submitted with ``renew`` is sent again, renewed, when the board refuses it for a
+reason the caller can cure with fresher data (the realign action: a reference older than the
+board's history, docs/gateway.md "Pointing feedback"); each renewal uses up one retry.
+
 Acks reach the sender from the reader thread through :meth:`CommandSender.on_ack`, which only
 enqueues. Callers get a ``concurrent.futures.Future``; asyncio code awaits it with
 ``asyncio.wrap_future``. This module must never block the reader.
@@ -32,13 +36,17 @@ from gateway.events import nack_remedy
 from protocol import Encoder
 from protocol.messages import Ack, Command, Heartbeat, NackReason
 
-__all__ = ["CommandSender", "CommandOutcome", "CommandCounters"]
+__all__ = ["CommandSender", "CommandOutcome", "CommandCounters", "Renewal"]
 
 log = logging.getLogger(__name__)
 
 UNACKED_LOG_INTERVAL_S = 60.0  # one "no ack" warning per command type per this many seconds
 
 _STOP = object()
+
+# Given the nack of a command, the command to send in its place (once), or None to report the
+# nack. Called on the sender thread: it must be quick and must not block.
+Renewal = Callable[[Ack], Command | None]
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,6 +70,7 @@ class CommandCounters:
     heartbeats: int = 0
     heartbeat_acks: int = 0
     unmatched_acks: int = 0
+    renewed: int = 0  # nacked commands sent again in a renewed form (``renew``)
     refused: int = 0
     write_errors: int = 0
     unsendable: int = 0  # commands the encoder or the link refused outright (not retried)
@@ -79,6 +88,8 @@ class _Pending:
     deadline: float = 0.0
     seq: int | None = None
     on_outcome: list[Callable[[CommandOutcome], None]] = field(default_factory=list)
+    renew: Renewal | None = None
+    renewals: int = 0
 
 
 class CommandSender:
@@ -126,8 +137,14 @@ class CommandSender:
         *,
         timeout_s: float | None = None,
         retries: int | None = None,
+        renew: Renewal | None = None,
     ) -> Future[CommandOutcome]:
-        """Queue a command; the future resolves on its ack or fails after the last retry."""
+        """Queue a command; the future resolves on its ack or fails after the last retry.
+
+        renew: on a nack, while retries are left, ``renew(ack)`` may return a command to send
+        instead (one retry used up, the same timeout). None from it, or a nack with no retry
+        left, fails the future with :class:`CommandRejectedError` (its ``reason`` the nack's).
+        """
         future: Future[CommandOutcome] = Future()
         if self.refuse_reason is not None:
             self.counters.refused += 1
@@ -143,6 +160,7 @@ class CommandSender:
             future=future,
             retries_left=self.retries if retries is None else retries,
             timeout_s=self.ack_timeout_s if timeout_s is None else timeout_s,
+            renew=renew,
         )
         self.counters.submitted += 1
         self._inbox.put(pending)
@@ -335,6 +353,8 @@ class CommandSender:
                 pending.future.set_result(outcome)
         else:
             self.counters.nacked += 1
+            if self._renew(pending, ack):
+                return
             reason = ack.reason.name if isinstance(ack.reason, NackReason) else str(ack.reason)
             remedy = nack_remedy(ack.reason)
             _fail(
@@ -342,8 +362,29 @@ class CommandSender:
                 CommandRejectedError(
                     f"{type(pending.command).__name__} refused by the board: {reason}"
                     + (f"; {remedy}" if remedy else "")
+                    + (f" (after {pending.renewals} renewed)" if pending.renewals else ""),
+                    reason=int(ack.reason),
                 ),
             )
+
+    def _renew(self, pending: _Pending, ack: Ack) -> bool:
+        """Send the renewed command of a nacked one (a retry); False when there is none."""
+        renew = pending.renew
+        if renew is None or pending.retries_left <= 0 or pending.future.done():
+            return False
+        try:
+            command = renew(ack)
+        except Exception:  # the caller's bug: report the nack rather than lose the future
+            log.exception("renewing %s after its nack failed", type(pending.command).__name__)
+            return False
+        if command is None:
+            return False
+        self.counters.renewed += 1
+        pending.retries_left -= 1
+        pending.renewals += 1
+        pending.command = command
+        self._send(pending)
+        return True
 
     def __repr__(self) -> str:
         c = self.counters

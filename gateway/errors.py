@@ -59,7 +59,12 @@ class CommandTimeoutError(CommandError, TimeoutError):
 
 
 class CommandRejectedError(CommandError):
-    """The board answered with a nack."""
+    """The board answered with a nack; ``reason`` is the nack's reason code (a
+    ``protocol.NackReason`` when known, else the raw code; None when not given)."""
+
+    def __init__(self, message: str, reason: int | None = None) -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 class CommandFailedError(CommandError):

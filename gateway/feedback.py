@@ -13,6 +13,7 @@ feedback"). Nothing here sends or blocks.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,9 +23,11 @@ from protocol import raw
 from protocol.messages import (
     DRIFT_LIMIT_RAD_S,
     GYRO_CORRECTION_LIMIT,
+    Ack,
     AttitudeReference,
     DriftCorrection,
     GyroCalibration,
+    NackReason,
 )
 
 __all__ = [
@@ -33,6 +36,7 @@ __all__ = [
     "drift_correction",
     "frame_end_ticks",
     "gyro_calibration",
+    "stale_reference_renewal",
 ]
 
 _DEG = math.pi / 180.0
@@ -132,6 +136,27 @@ def attitude_reference(
         q=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
         tilt_only=tilt_only,
     )
+
+
+def stale_reference_renewal(
+    newest: Callable[[], AttitudeReference | None],
+) -> Callable[[Ack], AttitudeReference | None]:
+    """What to send when the board refuses an ATTITUDE_REFERENCE: ``newest()`` (the reference
+    of the newest trusted estimate) if the nack says OUT_OF_RANGE, else None.
+
+    The board finds the reference's sample in a history of its last 256 frames (0.51 s at
+    5 kHz, docs/protocol.md §8.7); on a loaded host the estimate a realign was built from can
+    be older than that by the time it lands, and while the host's reader catches up after a
+    stall the newest estimate can still be (the command sender renews within the command's
+    retries). A quaternion off the unit sphere is refused with the same reason, but
+    ``newest()`` only builds normalised ones, so a renewal cannot repeat that fault. Any other
+    reason (NOT_ARMED, ...) is reported as it is.
+    """
+
+    def renew(ack: Ack) -> AttitudeReference | None:
+        return newest() if ack.reason == NackReason.OUT_OF_RANGE else None
+
+    return renew
 
 
 def gyro_calibration(

@@ -30,7 +30,13 @@ from gateway import models as m
 from gateway.commands import CommandOutcome
 from gateway.errors import ConfigError, NotReadyError, SetpointLimitError
 from gateway.events import board_mode_of
-from gateway.feedback import FeedbackGate, attitude_reference, drift_correction, gyro_calibration
+from gateway.feedback import (
+    FeedbackGate,
+    attitude_reference,
+    drift_correction,
+    gyro_calibration,
+    stale_reference_renewal,
+)
 from gateway.pipeline import Batch, EstimatorLike, InlineListener
 from gateway.security import Refusals
 from gateway.settings import RUNTIME_SECTIONS, GatewaySettings, persist_sections
@@ -38,6 +44,7 @@ from gateway.transports import Transport
 from protocol.calibration import Calibration
 from protocol.errors import CalibrationError
 from protocol.messages import (
+    AttitudeReference,
     AxisSetpoint,
     BoardMode,
     DriftCorrection,
@@ -72,6 +79,7 @@ _WIRE_ACTION = {
 }  # REALIGN is no board mode action: it sends an AttitudeReference (submit_mode)
 # An estimator this far behind the telemetry is failing (a block is 10 ms by default).
 ESTIMATE_LAG_S = 2.0
+REALIGN_ACK_TIMEOUT_S = 1.0  # per attempt: a realign waits this long for its ack at least
 _FIELDS = ("q", "euler_deg", "sigma_deg", "rate", "drift")  # of an estimate, all finite
 # Default frames, as gimbal users expect: roll and pitch held level, azimuth follows the base.
 _DEFAULT_FRAMES = (m.AxisFrame.LOCK, m.AxisFrame.LOCK, m.AxisFrame.FOLLOW)
@@ -301,21 +309,32 @@ class Gateway:
     def submit_realign(self) -> Future[CommandOutcome]:
         """Re-anchor the board on the newest estimate now (the ``realign`` mode action).
 
-        Raises :class:`NotReadyError` when there is no trusted estimate to anchor on."""
-        batch = self.pipeline.latest_estimated
-        state, _ = self._estimator_view()
-        tilt_only = not self.settings.commands.reference_azimuth
-        reference = (
-            None
-            if batch is None
-            else attitude_reference(batch.estimate, state, self.feedback_gate, tilt_only=tilt_only)
-        )
+        Raises :class:`NotReadyError` when there is no trusted estimate to anchor on. A
+        reference that grew stale on the way (a loaded host) is sent again, within the
+        command's retries, from the newest estimate (``feedback.stale_reference_renewal``),
+        and its ack is waited for at least ``REALIGN_ACK_TIMEOUT_S`` per attempt."""
+
+        def newest() -> AttitudeReference | None:
+            batch = self.pipeline.latest_estimated
+            state, _ = self._estimator_view()
+            tilt_only = not self.settings.commands.reference_azimuth
+            if batch is None:
+                return None
+            return attitude_reference(
+                batch.estimate, state, self.feedback_gate, tilt_only=tilt_only
+            )
+
+        reference = newest()
         if reference is None:
             raise NotReadyError(
-                f"no trusted attitude estimate to realign on (estimator {state}); "
-                "retry once the estimator is running"
+                f"no trusted attitude estimate to realign on (estimator "
+                f"{self._estimator_view()[0]}); retry once the estimator is running"
             )
-        return self.sender.submit(reference)
+        # a user's action, not the 5 Hz stream: on a loaded host its ack may come late
+        timeout_s = max(self.sender.ack_timeout_s, REALIGN_ACK_TIMEOUT_S)
+        return self.sender.submit(
+            reference, timeout_s=timeout_s, renew=stale_reference_renewal(newest)
+        )
 
     def on_connect(self) -> None:
         """The link (re)connected (on the reader thread)."""

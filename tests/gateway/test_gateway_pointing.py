@@ -10,15 +10,21 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zenoh
 from gateway_helpers import make_settings, serve, wait_for
 
-from gateway.feedback import FeedbackGate, gyro_calibration
+from gateway.commands import CommandSender
+from gateway.errors import CommandRejectedError
+from gateway.feedback import FeedbackGate, frame_end_ticks, gyro_calibration
 from gateway.pointing import run_pointing
+from protocol import Ack, Decoder
+from protocol.messages import AttitudeReference, NackReason
 
 SERVO_MARGIN_DEG = 0.05  # the servo's own share (docs/simulator.md: within 0.03° of its hold)
 SIGMAS = 3.0  # the true tilt error stays within 3 σ of the estimator's tilt (plus the servo's)
@@ -102,9 +108,114 @@ def test_realign_over_rest_is_acked_and_moves_the_board(tmp_path: Path) -> None:
         r = c.post("/mode", json={"action": "realign"})
         assert r.status_code == 200, r.text
         assert r.json()["ok"] is True and r.json()["command"] == "realign"
-        assert board.references_applied == 1
+        # one, or its idempotent resend when the ack came late (docs/protocol.md §8.7)
+        assert board.references_applied >= 1
         bad = c.post("/mode", json={"action": "realign_now"})
         assert bad.status_code == 422
+
+
+class _Stall:
+    """A listener that, once armed, holds the reader on the next estimated block until
+    released: the gateway's host falling behind its board (a loaded machine)."""
+
+    name = "stall"
+
+    def __init__(self) -> None:
+        self.armed = threading.Event()
+        self.holding = threading.Event()
+        self.release = threading.Event()
+        self.stale_t_s = math.nan  # board time of the last estimated sample before the stall
+
+    def submit(self, batch) -> None:  # type: ignore[no-untyped-def]
+        if batch.estimate is None or not self.armed.is_set() or self.holding.is_set():
+            return
+        self.stale_t_s = float(batch.t_board_s[-1])
+        self.holding.set()
+        self.release.wait(timeout=10.0)
+
+
+def test_realign_from_a_stale_estimate_is_renewed_from_the_newest(tmp_path: Path) -> None:
+    # The board keeps 0.51 s of its own attitude history (docs/protocol.md §8.7). Here the
+    # host's reader stalls while the board runs on in real time, so the realign's reference is
+    # built from an estimate older than that history: the board refuses it (OUT_OF_RANGE), and
+    # the gateway sends it again from the newest estimate once the reader has caught up.
+    settings = make_settings(
+        tmp_path,
+        simulator={"scenario": "static", "seed": 4},
+        commands={"send_attitude_reference": False, "send_drift_correction": False},
+    )
+    from gateway.service import Gateway
+
+    with Gateway(settings) as gw:
+        board = gw.sim_board
+        assert board is not None
+        wait_for(lambda: gw.pipeline.estimator.state == "running", timeout=20)
+        stall = _Stall()
+        gw.pipeline.add_listener(stall)
+        stall.armed.set()
+        assert stall.holding.wait(timeout=10.0)
+        # the board's history has moved past the estimate the reference is built from
+        wait_for(lambda: board.time_s > stall.stale_t_s + 0.8, timeout=10)
+        sent = gw.sender.counters.sent
+        future = gw.submit_realign()
+        wait_for(lambda: gw.sender.counters.sent > sent, timeout=5)  # on the board's line
+        assert not future.done()  # its answer waits behind the stalled reader
+        stall.release.set()
+        outcome = future.result(timeout=10)
+        assert outcome.ack.ok and outcome.attempts >= 2
+        assert gw.sender.counters.renewed >= 1 and gw.sender.counters.nacked >= 1
+        assert board.references_applied >= 1
+        assert isinstance(outcome.command, AttitudeReference)
+        # what the board took is a newer sample than the stale estimate's
+        assert outcome.command.ticks != frame_end_ticks(stall.stale_t_s)
+
+
+def test_renewals_are_bounded_by_the_retries_and_the_nack_carries_its_reason() -> None:
+    # the real board in-process: a reference for ticks that were never a frame's last sample
+    # is refused as OUT_OF_RANGE, whatever is renewed
+    from simulator import Board
+    from simulator.transports import InProcessLink
+
+    def never(k: int) -> AttitudeReference:
+        return AttitudeReference(ticks=7 + k, q=(1.0, 0.0, 0.0, 0.0))
+
+    with InProcessLink(Board("static", seed=1)) as link:
+        sender = CommandSender(link.write, ack_timeout_s=2.0, retries=2)
+        decoder = Decoder()
+        stop = threading.Event()
+
+        def read() -> None:
+            while not stop.is_set():
+                for msg in decoder.feed(link.read(4096, 0.05)):
+                    if isinstance(msg, Ack):
+                        sender.on_ack(msg)
+
+        reader = threading.Thread(target=read, daemon=True)
+        with sender:
+            reader.start()
+            try:
+                calls: list[int] = []
+
+                def renew_stale(ack: Ack) -> AttitudeReference:
+                    calls.append(int(ack.reason))
+                    return never(len(calls))
+
+                with pytest.raises(CommandRejectedError, match="OUT_OF_RANGE") as info:
+                    sender.submit(never(0), renew=renew_stale).result(timeout=20)
+                assert info.value.reason == NackReason.OUT_OF_RANGE
+                assert calls == [NackReason.OUT_OF_RANGE] * 2  # one per retry, then the nack
+                assert sender.counters.renewed == 2 and sender.counters.nacked == 3
+
+                def renew_none(ack: Ack) -> None:
+                    calls.append(int(ack.reason))
+                    return None
+
+                with pytest.raises(CommandRejectedError, match="OUT_OF_RANGE"):
+                    sender.submit(never(9), renew=renew_none).result(timeout=20)
+                assert len(calls) == 3 and sender.counters.renewed == 2
+            finally:
+                stop.set()
+                reader.join(timeout=2)
 
 
 def test_realign_over_zenoh_is_acked_on_cmd_result(tmp_path: Path) -> None:
@@ -140,7 +251,7 @@ def test_realign_over_zenoh_is_acked_on_cmd_result(tmp_path: Path) -> None:
             assert result == {**result, "ok": True, "command": "realign"}
             assert result["attempts"] >= 1
             pub.undeclare()
-        assert board.references_applied == 1
+        assert board.references_applied >= 1
         assert math.isfinite(gw.stats().publishers["drift-correction"]["references_sent"])
 
 
