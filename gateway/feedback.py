@@ -50,13 +50,19 @@ class FeedbackGate:
     finite numbers. A drift component also needs its own 1-σ (``drift_sigma``, rad/s) at
     most ``max_drift_sigma_dps`` and its value within ``max_drift_dps`` (a plausibility
     bound: the gyro's turn-on bias is 0.05 °/s 1-σ) and the wire's ±0.05 rad/s; an estimator
-    that reports no drift σ never has its drift sent. The attitude also needs the roll and
-    pitch 1-σ at most ``max_tilt_sigma_deg``. An element of the gyro scale/misalignment
-    estimate needs its 1-σ at most ``max_gyro_scale_sigma`` (against the prior's 1e-3 for a
-    misalignment and 5e-3 for a scale error) and its value within ``max_gyro_scale``.
+    that reports no drift σ never has its drift sent. The attitude also needs the 1-σ of its
+    tilt (the angle of the vertical, ``Estimate.tilt_sigma_deg``) at most
+    ``max_tilt_sigma_deg`` (7.07°: 5° on each horizontal axis). Not the roll and pitch σ:
+    on a tilted platform those gimbal-order Euler angles take in the azimuth's σ (a turn about
+    the vertical changes them), which a tilt-only reference does not use; with the azimuth
+    anchored too (``tilt_only=False``) they must also be within ``max_euler_sigma_deg``. An
+    element of the gyro scale/misalignment estimate needs its 1-σ at most
+    ``max_gyro_scale_sigma`` (against the prior's 1e-3 for a misalignment and 5e-3 for a
+    scale error) and its value within ``max_gyro_scale``.
     """
 
-    max_tilt_sigma_deg: float = 5.0
+    max_tilt_sigma_deg: float = 5.0 * math.sqrt(2.0)
+    max_euler_sigma_deg: float = 5.0
     max_drift_sigma_dps: float = 0.01
     max_drift_dps: float = 1.0
     max_gyro_scale_sigma: float = 0.9e-3
@@ -118,7 +124,8 @@ def attitude_reference(
 
     The last row must be the last sample of a telemetry frame (the pipeline's estimated blocks
     always end on one; docs/protocol.md §8.7): ``t (M,)`` s of unwrapped board time,
-    ``q (M, 4)`` platform → reference, ``sigma_deg (M, 3)``.
+    ``q (M, 4)`` platform → reference, ``sigma_deg (M, 3)``, ``tilt_sigma_deg (M,)`` (an
+    estimate without it: the roll and pitch σ combined).
     """
     if not gate.estimator_ready(state) or estimate is None or len(estimate.t) == 0:
         return None
@@ -128,7 +135,15 @@ def attitude_reference(
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(sigma)) and math.isfinite(t_last)):
         return None
     norm = float(np.linalg.norm(q))
-    if abs(norm - 1.0) > 1e-6 or np.any(sigma[:2] > gate.max_tilt_sigma_deg):
+    tilt_sigma = getattr(estimate, "tilt_sigma_deg", None)
+    tilt_sigma_deg = (
+        math.hypot(float(sigma[0]), float(sigma[1]))
+        if tilt_sigma is None
+        else float(np.asarray(tilt_sigma, dtype=np.float64).reshape(-1)[-1])
+    )
+    if abs(norm - 1.0) > 1e-6 or not tilt_sigma_deg <= gate.max_tilt_sigma_deg:
+        return None
+    if not tilt_only and np.any(sigma[:2] > gate.max_euler_sigma_deg):
         return None
     q = q / norm
     return AttitudeReference(

@@ -13,6 +13,7 @@ import math
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ from gateway_helpers import make_settings, serve, wait_for
 
 from gateway.commands import CommandSender
 from gateway.errors import CommandRejectedError
-from gateway.feedback import FeedbackGate, frame_end_ticks, gyro_calibration
+from gateway.feedback import FeedbackGate, attitude_reference, frame_end_ticks, gyro_calibration
 from gateway.pointing import run_pointing
 from protocol import Ack, Decoder
 from protocol.messages import AttitudeReference, NackReason
@@ -276,3 +277,47 @@ def test_only_the_observed_gyro_scale_and_misalignment_elements_are_sent() -> No
     implausible[0, 2] = 0.025  # beyond the plausibility bound (2 %)
     out = np.reshape(gyro_calibration(implausible, sigma, "running", gate).correction, (3, 3))  # type: ignore[union-attr]
     assert out[0, 2] == 0.0 and out[1, 2] == dm[1, 2]
+
+
+def test_a_tilt_only_reference_is_gated_on_the_tilt_sigma_not_on_the_euler_sigma() -> None:
+    # held at roll 20°, pitch -30°: an azimuth σ of 20° spreads into the gimbal-order roll and
+    # pitch σ, while the vertical itself is known to 0.1°
+    gate = FeedbackGate()
+    q = quat_from_euler_deg(20.0, -30.0, 180.0)
+    estimate = SimpleNamespace(
+        t=np.array([1.0]), q=q[None], sigma_deg=np.array([[9.0, 6.0, 20.0]]),
+        tilt_sigma_deg=np.array([0.1]),
+    )
+    ref = attitude_reference(estimate, "running", gate)
+    assert ref is not None and ref.tilt_only
+    # anchoring the azimuth too needs the Euler σ within the gate as before
+    assert attitude_reference(estimate, "running", gate, tilt_only=False) is None
+    vague = SimpleNamespace(**{**vars(estimate), "tilt_sigma_deg": np.array([7.2])})
+    assert attitude_reference(vague, "running", gate) is None
+    # an estimate without a tilt σ: its roll and pitch σ combined
+    old = SimpleNamespace(t=estimate.t, q=estimate.q, sigma_deg=np.array([[4.0, 4.0, 90.0]]))
+    assert attitude_reference(old, "running", gate) is not None
+    old.sigma_deg = np.array([[6.0, 5.0, 1.0]])
+    assert attitude_reference(old, "running", gate) is None
+
+
+def test_slew_holds_keep_their_references_while_the_azimuth_is_vague() -> None:
+    # An estimator started with a 40° azimuth σ: at the tilted holds of the slew scenario its
+    # roll and pitch σ (gimbal-order Euler angles) are far beyond the gate's 5° per axis, as
+    # the azimuth σ of a long run becomes; the references still go, on the tilt σ, and the
+    # closed loop stays at the estimator's accuracy
+    run = run_pointing(
+        "slew", seed=1, duration_s=11.0, estimator_params={"initial_azimuth_sigma_deg": 40.0}
+    )
+    w = run.window(FROM_S)
+    assert np.max(run.tilt_sigma_deg[w]) > 2.0 * 5.0
+    expected = int(np.sum(run.t_s >= 1.2))  # every host step past the alignment
+    assert run.counters["references_sent"] >= expected - 2, (run.counters, expected)
+    summary = run.summary(FROM_S)
+    assert summary.tilt_rms_deg <= GOAL_RATIO * summary.estimator_tilt_rms_deg
+
+
+def quat_from_euler_deg(roll: float, pitch: float, azimuth: float) -> np.ndarray:
+    from estimator import quaternion as quat
+
+    return np.asarray(quat.from_euler(np.radians([roll, pitch, azimuth])), dtype=np.float64)
