@@ -44,8 +44,8 @@ UNACKED_LOG_INTERVAL_S = 60.0  # one "no ack" warning per command type per this 
 
 _STOP = object()
 
-# Given the nack of a command, the command to send in its place (once), or None to report the
-# nack. Called on the sender thread: it must be quick and must not block.
+# Given the nack of a command, the command to send in its place (a retry), or None to report
+# the nack. Called on the sender thread: it must be quick and must not block.
 Renewal = Callable[[Ack], Command | None]
 
 
@@ -362,8 +362,8 @@ class CommandSender:
                 CommandRejectedError(
                     f"{type(pending.command).__name__} refused by the board: {reason}"
                     + (f"; {remedy}" if remedy else "")
-                    + (f" (after {pending.renewals} renewed)" if pending.renewals else ""),
-                    reason=int(ack.reason),
+                    + (f" (after {pending.renewals} renewals)" if pending.renewals else ""),
+                    reason=ack.reason,
                 ),
             )
 
