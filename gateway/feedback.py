@@ -13,6 +13,7 @@ feedback"). Nothing here sends or blocks.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,9 +23,11 @@ from protocol import raw
 from protocol.messages import (
     DRIFT_LIMIT_RAD_S,
     GYRO_CORRECTION_LIMIT,
+    Ack,
     AttitudeReference,
     DriftCorrection,
     GyroCalibration,
+    NackReason,
 )
 
 __all__ = [
@@ -33,6 +36,7 @@ __all__ = [
     "drift_correction",
     "frame_end_ticks",
     "gyro_calibration",
+    "stale_reference_renewal",
 ]
 
 _DEG = math.pi / 180.0
@@ -46,14 +50,19 @@ class FeedbackGate:
     finite numbers. A drift component also needs its own 1-σ (``drift_sigma``, rad/s) at
     most ``max_drift_sigma_dps`` and its value within ``max_drift_dps`` (a plausibility
     bound: the gyro's turn-on bias is 0.05 °/s 1-σ) and the wire's ±0.05 rad/s; an estimator
-    that reports no drift σ never has its drift sent. The attitude also needs the tilt's
-    1-σ (``tilt_sigma_deg``, the horizontal attitude error ``√(σ_E² + σ_N²)``, azimuth-blind)
-    at most ``max_tilt_sigma_deg``. An element of the gyro scale/misalignment
-    estimate needs its 1-σ at most ``max_gyro_scale_sigma`` (against the prior's 1e-3 for a
-    misalignment and 5e-3 for a scale error) and its value within ``max_gyro_scale``.
+    that reports no drift σ never has its drift sent. The attitude also needs the 1-σ of its
+    tilt (the angle of the vertical, ``Estimate.tilt_sigma_deg``) at most
+    ``max_tilt_sigma_deg`` (7.07°: 5° on each horizontal axis). Not the roll and pitch σ:
+    on a tilted platform those gimbal-order Euler angles take in the azimuth's σ (a turn about
+    the vertical changes them), which a tilt-only reference does not use; with the azimuth
+    anchored too (``tilt_only=False``) they must also be within ``max_euler_sigma_deg``. An
+    element of the gyro scale/misalignment estimate needs its 1-σ at most
+    ``max_gyro_scale_sigma`` (against the prior's 1e-3 for a misalignment and 5e-3 for a
+    scale error) and its value within ``max_gyro_scale``.
     """
 
-    max_tilt_sigma_deg: float = 5.0
+    max_tilt_sigma_deg: float = 5.0 * math.sqrt(2.0)
+    max_euler_sigma_deg: float = 5.0
     max_drift_sigma_dps: float = 0.01
     max_drift_dps: float = 1.0
     max_gyro_scale_sigma: float = 0.9e-3
@@ -115,11 +124,12 @@ def attitude_reference(
 
     The last row must be the last sample of a telemetry frame (the pipeline's estimated blocks
     always end on one; docs/protocol.md §8.7): ``t (M,)`` s of unwrapped board time,
-    ``q (M, 4)`` platform → reference, ``sigma_deg (M, 3)``.
+    ``q (M, 4)`` platform → reference, ``sigma_deg (M, 3)``, ``tilt_sigma_deg (M,)``.
     """
     if not gate.estimator_ready(state) or estimate is None or len(estimate.t) == 0:
         return None
     q = np.asarray(estimate.q, dtype=np.float64).reshape(-1, 4)[-1]
+    sigma = np.asarray(estimate.sigma_deg, dtype=np.float64).reshape(-1, 3)[-1]
     # the tilt's own σ (azimuth-blind), not the Euler roll/pitch σ: at a non-zero pitch those
     # take in the azimuth's (unobservable, tens of degrees), which the reference does not touch
     tilt_sigma = float(np.asarray(estimate.tilt_sigma_deg, dtype=np.float64).reshape(-1)[-1])
@@ -127,7 +137,9 @@ def attitude_reference(
     if not (np.all(np.isfinite(q)) and math.isfinite(tilt_sigma) and math.isfinite(t_last)):
         return None
     norm = float(np.linalg.norm(q))
-    if abs(norm - 1.0) > 1e-6 or tilt_sigma > gate.max_tilt_sigma_deg:
+    if abs(norm - 1.0) > 1e-6 or not tilt_sigma <= gate.max_tilt_sigma_deg:
+        return None
+    if not tilt_only and not np.all(sigma[:2] <= gate.max_euler_sigma_deg):
         return None
     q = q / norm
     return AttitudeReference(
@@ -135,6 +147,27 @@ def attitude_reference(
         q=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
         tilt_only=tilt_only,
     )
+
+
+def stale_reference_renewal(
+    newest: Callable[[], AttitudeReference | None],
+) -> Callable[[Ack], AttitudeReference | None]:
+    """What to send when the board refuses an ATTITUDE_REFERENCE: ``newest()`` (the reference
+    of the newest trusted estimate) if the nack says OUT_OF_RANGE, else None.
+
+    The board finds the reference's sample in a history of its last 256 frames (0.51 s at
+    5 kHz, docs/protocol.md §8.7); on a loaded host the estimate a realign was built from can
+    be older than that by the time it lands, and while the host's reader catches up after a
+    stall the newest estimate can still be (the command sender renews within the command's
+    retries). A quaternion off the unit sphere is refused with the same reason, but
+    ``newest()`` only builds normalised ones, so a renewal cannot repeat that fault. Any other
+    reason (NOT_ARMED, ...) is reported as it is.
+    """
+
+    def renew(ack: Ack) -> AttitudeReference | None:
+        return newest() if ack.reason == NackReason.OUT_OF_RANGE else None
+
+    return renew
 
 
 def gyro_calibration(
