@@ -16,8 +16,10 @@ import importlib
 import json
 import logging
 import os
+import queue
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,14 +27,26 @@ from typing import Any
 
 from gateway.settings import GatewaySettings
 
-__all__ = ["GROUPS", "cold_groups", "fill_cold_cache", "fill_group", "stop_children"]
+__all__ = [
+    "GROUPS",
+    "cold_groups",
+    "fill_cold_cache",
+    "fill_group",
+    "start_early",
+    "stop_children",
+]
 
 log = logging.getLogger(__name__)
 
 _children: list[subprocess.Popen[bytes]] = []  # running now (stop_children ends them)
+_stopped = threading.Event()  # stop_children was called: start no more children
+# id(settings) -> (settings, the start_early thread filling for them, the groups it filled)
+_early: dict[int, tuple[GatewaySettings, threading.Thread, list[str]]] = {}
 
 # group -> the module whose jitted functions it compiles (the estimator group compiles only the
-# estimator's: gateway._kernels is the gateway group's)
+# estimator's: gateway._kernels is the gateway group's), the costliest first (they start in this
+# order). A module other than these three defines ``warm_up()``, calling each of its kernels as
+# the gateway does; the simulator's group is compiled only when the simulator runs.
 GROUPS: dict[str, str] = {
     "estimator": "estimator._kernels",
     "simulator": "simulator._kernels",
@@ -90,9 +104,7 @@ def _mark_filled(group: str) -> None:
 def cold_groups(settings: GatewaySettings) -> list[str]:
     """The kernel groups this configuration needs that no child has compiled into this cache
     yet (or whose source or numba changed since)."""
-    wanted = ["estimator", "gateway"]
-    if settings.serial.port is None:
-        wanted.insert(1, "simulator")
+    wanted = [g for g in GROUPS if g != "simulator" or settings.serial.port is None]
     return [g for g in wanted if not _is_filled(g)]
 
 
@@ -137,6 +149,11 @@ def fill_group(group: str, job: dict[str, Any]) -> None:
             batch=job["batch"],
         )  # fmt: skip
         board.step(job["batch"] * 10)
+    elif group in GROUPS:  # any other kernel module: its own warm_up() calls every kernel
+        warm_up = getattr(importlib.import_module(GROUPS[group]), "warm_up", None)
+        if not callable(warm_up):
+            raise ValueError(f"kernel module {GROUPS[group]} has no warm_up() to compile it")
+        warm_up()
     else:
         raise ValueError(f"unknown kernel group {group!r}; choose from {sorted(GROUPS)}")
 
@@ -150,8 +167,25 @@ def fill_cold_cache(
     """Compile the cold groups in child processes, at most one per core at a time; returns
     the groups filled. A child that fails is logged; the gateway then compiles in-process.
 
+    The groups start in :data:`GROUPS` order (the costliest first) and the next one starts as
+    soon as *any* running child ends, so no core idles while another group waits.
     ``meanwhile()`` runs here once the first children are started (the gateway imports what
     it needs then, instead of after them), or at once when nothing is cold."""
+    early = _early.get(id(settings))
+    if early is not None and early[0] is settings:  # start_early began this fill: wait for it
+        if meanwhile is not None:
+            meanwhile()
+        early[1].join(timeout_s)
+        return list(early[2])
+    return _fill(settings, json.dumps(_job(settings, lever_arm_m)), timeout_s, meanwhile)
+
+
+def _fill(
+    settings: GatewaySettings,
+    payload: str,
+    timeout_s: float,
+    meanwhile: Callable[[], object] | None,
+) -> list[str]:
     cold = cold_groups(settings)
     if not cold:
         if meanwhile is not None:
@@ -159,44 +193,92 @@ def fill_cold_cache(
         return []
     started = time.monotonic()
     log.info("kernel cache cold for %s: compiling in child processes", ", ".join(cold))
-    payload = json.dumps(_job(settings, lever_arm_m))
     parallel = max(1, min(len(cold), os.cpu_count() or 1))
     waiting = list(cold)
-    running: list[tuple[str, subprocess.Popen[bytes]]] = []
-    while waiting or running:
-        while waiting and len(running) < parallel:
+    running = 0
+    ended: queue.Queue[tuple[str, subprocess.Popen[bytes], bytes | None]] = queue.Queue()
+    while (waiting and not _stopped.is_set()) or running:
+        while waiting and running < parallel and not _stopped.is_set():
             group = waiting.pop(0)
             child = subprocess.Popen(
-                [sys.executable, "-m", "gateway.kernel_cache", group, payload],
+                _child_command(group, payload),
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.PIPE,
             )
-            running.append((group, child))
             _children.append(child)
+            threading.Thread(
+                target=_collect, args=(group, child, ended), name=f"stabplat-kernels-{group}",
+                daemon=True,
+            ).start()  # fmt: skip
+            running += 1
         if meanwhile is not None:
             meanwhile()
             meanwhile = None
-        group, child = running.pop(0)
+        left_s = timeout_s - (time.monotonic() - started)
         try:
-            _, err = child.communicate(timeout=max(1.0, timeout_s - (time.monotonic() - started)))
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.communicate()
-            log.warning("compiling the %s kernels took too long; continuing in-process", group)
-            continue
-        finally:
-            if child in _children:
-                _children.remove(child)
+            group, child, err = ended.get(timeout=max(1.0, left_s))
+        except queue.Empty:
+            log.warning("compiling kernels took over %.0f s; continuing in-process", timeout_s)
+            stop_children()
+            break
+        running -= 1
+        if child in _children:
+            _children.remove(child)
         if child.returncode != 0:
-            tail = err.decode(errors="replace").strip().splitlines()[-1:] or ["?"]
-            log.warning("compiling the %s kernels failed (%s); continuing", group, tail[0])
+            text = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["?"]
+            log.warning("compiling the %s kernels failed (%s); continuing", group, text[0])
     log.info("kernels compiled in %.1f s", time.monotonic() - started)
     return cold
 
 
+def start_early(
+    settings: GatewaySettings, lever_arm_m: Callable[[], tuple[float, float, float]]
+) -> None:
+    """Begin :func:`fill_cold_cache` for ``settings`` now, on a thread of its own (which also
+    calls ``lever_arm_m()``); a later ``fill_cold_cache`` of the same settings object waits
+    for this one instead of starting another.
+
+    ``stabplat run`` calls it before it imports the REST server: on a cold start the first
+    children then compile on the core those imports leave idle (about 2 s of a start)."""
+    if id(settings) in _early:
+        return
+    filled: list[str] = []
+
+    def fill() -> None:
+        try:
+            payload = json.dumps(_job(settings, lever_arm_m()))
+            filled.extend(_fill(settings, payload, 600.0, None))
+        except Exception:  # the gateway then compiles what is missing in-process
+            log.exception("filling the kernel cache in child processes failed")
+
+    thread = threading.Thread(target=fill, name="stabplat-kernel-cache", daemon=True)
+    _early[id(settings)] = (settings, thread, filled)
+    thread.start()
+
+
+def _child_command(group: str, payload: str) -> list[str]:
+    """The command line of the child that compiles ``group`` (see the module's docstring)."""
+    return [sys.executable, "-m", "gateway.kernel_cache", group, payload]
+
+
+def _collect(
+    group: str,
+    child: subprocess.Popen[bytes],
+    ended: queue.Queue[tuple[str, subprocess.Popen[bytes], bytes | None]],
+) -> None:
+    """Wait for one child (reading its stderr, so it never blocks on a full pipe) and report
+    it to :func:`fill_cold_cache`."""
+    try:
+        _, err = child.communicate()
+    except (OSError, ValueError):  # killed by stop_children while we read
+        err = None
+    ended.put((group, child, err))
+
+
 def stop_children() -> None:
     """End the compiling children (the gateway is stopping before it finished starting)."""
+    _stopped.set()
     for child in list(_children):
         child.kill()
 

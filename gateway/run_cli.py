@@ -21,7 +21,10 @@ import threading
 import time
 from collections.abc import Iterator
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gateway.settings import GatewaySettings
 
 __all__ = ["register", "cli_overrides", "run", "STOP_WITHIN_S"]
 
@@ -409,6 +412,12 @@ def run(args: argparse.Namespace) -> int:
             sec.gateway_subject,
         )
 
+    # First start: the kernel-cache children begin compiling now, on the core that importing
+    # the REST server leaves idle; the starter thread waits for them (gateway.kernel_cache).
+    from gateway.kernel_cache import start_early
+
+    start_early(settings, lambda: _lever_arm(settings))
+
     import uvicorn
 
     from gateway.api import create_app
@@ -468,6 +477,14 @@ def run(args: argparse.Namespace) -> int:
     # Not started and not asked to stop: the start-up failed (uvicorn said why, in one line).
     _exit_now(0 if server.started or server.stop_signals else 1)
     return 0  # not reached
+
+
+def _lever_arm(settings: GatewaySettings) -> tuple[float, float, float]:
+    """The calibration's lever arm, m (the estimator's kernels are compiled with it)."""
+    from gateway.service import make_calibration
+
+    x, y, z = (float(v) for v in make_calibration(settings).lever_arm_m)
+    return x, y, z
 
 
 def _exit_now(status: int) -> None:

@@ -1,0 +1,132 @@
+"""The kernel-cache children of a first start (gateway/kernel_cache.py): which start when.
+
+The children here are short real processes standing in for the compiling ones (a real cold
+compile takes a minute), so the scheduling is what is tested, fast: the next group starts as
+soon as any child ends, a fill begun early by ``stabplat run`` is joined rather than repeated,
+and a stop starts no further child.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from gateway import kernel_cache
+from gateway.settings import GatewaySettings
+
+
+def _child(tmp_path: Path, sleep_s: dict[str, float]):  # type: ignore[no-untyped-def]
+    """A `_child_command` whose child for group G writes `G.start`, sleeps, writes `G.end`
+    (wall-clock times), and the list of the groups spawned, in order."""
+    spawned: list[str] = []
+
+    def command(group: str, payload: str) -> list[str]:
+        spawned.append(group)
+        code = (
+            "import pathlib, sys, time\n"
+            "d, g, s = pathlib.Path(sys.argv[1]), sys.argv[2], float(sys.argv[3])\n"
+            "(d / (g + '.start')).write_text(repr(time.time()))\n"
+            "time.sleep(s)\n"
+            "(d / (g + '.end')).write_text(repr(time.time()))\n"
+        )
+        return [sys.executable, "-c", code, str(tmp_path), group, str(sleep_s.get(group, 0))]
+
+    return command, spawned
+
+
+@pytest.fixture
+def fresh(monkeypatch: pytest.MonkeyPatch) -> None:
+    """No early fill and no stop carried over from another test."""
+    monkeypatch.setattr(kernel_cache, "_early", {})
+    monkeypatch.setattr(kernel_cache, "_stopped", threading.Event())
+    monkeypatch.setattr(kernel_cache, "_children", [])
+
+
+def _stamp(tmp_path: Path, name: str) -> float:
+    return float((tmp_path / name).read_text())
+
+
+def test_the_next_group_starts_when_any_child_ends(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh: None
+) -> None:
+    # two cores: "slow" and "quick" start at once; "last" must not wait for "slow"
+    command, spawned = _child(tmp_path, {"slow": 4.0})
+    monkeypatch.setattr(kernel_cache, "_child_command", command)
+    monkeypatch.setattr(kernel_cache, "cold_groups", lambda s: ["slow", "quick", "last"])
+    monkeypatch.setattr(kernel_cache.os, "cpu_count", lambda: 2)
+    filled = kernel_cache.fill_cold_cache(GatewaySettings())
+    assert filled == ["slow", "quick", "last"]
+    assert spawned == ["slow", "quick", "last"]
+    assert _stamp(tmp_path, "last.end") < _stamp(tmp_path, "slow.end") - 1.0
+
+
+def test_a_fill_begun_early_is_joined_not_repeated(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh: None
+) -> None:
+    command, spawned = _child(tmp_path, {"estimator": 1.0})
+    monkeypatch.setattr(kernel_cache, "_child_command", command)
+    monkeypatch.setattr(kernel_cache, "cold_groups", lambda s: ["estimator", "gateway"])
+    settings = GatewaySettings()
+    asked: list[str] = []
+
+    def lever() -> tuple[float, float, float]:
+        asked.append(threading.current_thread().name)
+        return 0.05, 0.05, 0.05
+
+    kernel_cache.start_early(settings, lever)
+    kernel_cache.start_early(settings, lever)  # a second call adds nothing
+    meanwhile: list[float] = []
+    filled = kernel_cache.fill_cold_cache(settings, meanwhile=lambda: meanwhile.append(1.0))
+    assert filled == ["estimator", "gateway"]
+    assert spawned == ["estimator", "gateway"]  # once each
+    assert meanwhile == [1.0]
+    assert asked == ["stabplat-kernel-cache"]  # computed on the early thread, not the caller's
+    assert (tmp_path / "estimator.end").exists()  # the join waited for the children
+
+    # other settings (a fresh object) are not the early fill's: they fill on their own
+    kernel_cache.fill_cold_cache(GatewaySettings())
+    assert spawned == ["estimator", "gateway", "estimator", "gateway"]
+
+
+def test_a_stop_ends_the_children_and_starts_no_other(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh: None
+) -> None:
+    command, spawned = _child(tmp_path, {"estimator": 30.0})
+    monkeypatch.setattr(kernel_cache, "_child_command", command)
+    monkeypatch.setattr(kernel_cache, "cold_groups", lambda s: ["estimator", "gateway"])
+    monkeypatch.setattr(kernel_cache.os, "cpu_count", lambda: 1)
+    settings = GatewaySettings()
+    kernel_cache.start_early(settings, lambda: (0.05, 0.05, 0.05))
+    deadline = time.monotonic() + 20.0
+    while not (tmp_path / "estimator.start").exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    stopped = time.monotonic()
+    kernel_cache.stop_children()
+    kernel_cache._early[id(settings)][1].join(10.0)
+    assert time.monotonic() - stopped < 10.0
+    assert spawned == ["estimator"]
+    assert not (tmp_path / "estimator.end").exists()
+
+
+def test_another_kernel_module_is_compiled_by_its_warm_up(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "extra_kernels_for_test.py").write_text(
+        "CALLS = []\ndef warm_up():\n    CALLS.append(1)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(kernel_cache.GROUPS, "extra", "extra_kernels_for_test")
+    kernel_cache.fill_group("extra", {})
+    import extra_kernels_for_test  # type: ignore[import-not-found]
+
+    assert extra_kernels_for_test.CALLS == [1]
+    (tmp_path / "no_warm_up_for_test.py").write_text("X = 1\n")
+    monkeypatch.setitem(kernel_cache.GROUPS, "bare", "no_warm_up_for_test")
+    with pytest.raises(ValueError, match="no warm_up"):
+        kernel_cache.fill_group("bare", {})
+    with pytest.raises(ValueError, match="unknown kernel group"):
+        kernel_cache.fill_group("nonesuch", {})
