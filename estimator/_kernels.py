@@ -30,6 +30,7 @@ numpy. These functions keep no state: the pending buffers belong to the caller.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -47,6 +48,10 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
+# Every kernel: cached, and with no C-callable wrapper (nothing here is a first-class function
+# value); that wrapper is compiled with each kernel otherwise, a cost of every first start.
+_JIT: dict[str, Any] = {"cache": True, "no_cfunc_wrapper": True}
+
 
 # check_samples' verdicts: what is wrong with the first bad sample
 SAMPLES_OK = 0
@@ -57,7 +62,7 @@ T_NOT_AFTER_LAST = 4
 T_NOT_INCREASING = 5
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def check_samples(
     t: FloatArray, gyro: FloatArray, acc: FloatArray, t_last: float
 ) -> tuple[int, int]:
@@ -85,7 +90,7 @@ def check_samples(
     return SAMPLES_OK, 0
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def block_integrals(
     g3: FloatArray, d2: FloatArray, S: FloatArray, tau: FloatArray, C: FloatArray,
     A: FloatArray, B: FloatArray,
@@ -126,7 +131,7 @@ def block_integrals(
             tau[b, j] = t
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def block_summaries(
     g3: FloatArray, f3: FloatArray, d2: FloatArray, s3: FloatArray, count: NDArray[np.int64],
     F: FloatArray, f_mean: FloatArray, f_std: FloatArray, gyro_mean: FloatArray,
@@ -184,7 +189,7 @@ def block_summaries(
             pair_mean[b, 0] = pair_mean[b, 1] = pair_mean[b, 2] = np.nan
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def stream_blocks(
     t: FloatArray, gyro: FloatArray, acc: FloatArray, t_prev: float, lever_arm_m: FloatArray,
     k: int, pend_g: FloatArray, pend_f: FloatArray, pend_s: FloatArray, pend_dt: FloatArray,
@@ -341,7 +346,7 @@ def stream_blocks(
             gyro_std, pair_mean, count, n_left, f_mid)
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _rotate1(
     qw: float, qx: float, qy: float, qz: float, vx: float, vy: float, vz: float
 ) -> tuple[float, float, float]:
@@ -354,7 +359,7 @@ def _rotate1(
             vz + 2.0 * (qw * cz + qx * cy - qy * cx))
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def block_rotated_means(
     S: FloatArray, C: FloatArray, f3: FloatArray, count: NDArray[np.int64], mid: int
 ) -> FloatArray:
@@ -383,7 +388,7 @@ def block_rotated_means(
     return out
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _exp_map1(x: float, y: float, z: float) -> tuple[float, float, float, float]:
     """:func:`estimator.quaternion.exp_map1` of ``(x, y, z)`` rad, the same operations."""
     a = math.sqrt(x * x + y * y + z * z)
@@ -395,7 +400,7 @@ def _exp_map1(x: float, y: float, z: float) -> tuple[float, float, float, float]
     return c, s * x, s * y, s * z
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _multiply1(
     pw: float, px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float
 ) -> tuple[float, float, float, float]:
@@ -406,7 +411,7 @@ def _multiply1(
             pw * qz + px * qy - py * qx + pz * qw)
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def block_attitudes(
     S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray, F: FloatArray,
     b: int, j_mid: int, j_end: int, beta: FloatArray, gsens: FloatArray, gain: FloatArray,
@@ -451,7 +456,7 @@ def block_attitudes(
     return out
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _gain_is_identity(gain: FloatArray) -> bool:
     """``np.allclose(gain, I)`` (rtol 1e-5, atol 1e-8) over every block."""
     for b in range(gain.shape[0]):
@@ -463,7 +468,7 @@ def _gain_is_identity(gain: FloatArray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def sample_outputs(
     S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
     gyro: FloatArray, beta: FloatArray, gain: FloatArray, gsens: FloatArray, F: FloatArray,
@@ -484,7 +489,7 @@ def sample_outputs(
                  q_out, euler_out, rate_out, drift_out)
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def estimate_rows(
     S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
     gyro: FloatArray, beta: FloatArray, gain: FloatArray, gsens: FloatArray, F: FloatArray,
@@ -515,7 +520,7 @@ def estimate_rows(
     return q, euler, sigma_deg, rate, drift
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _sample_rows(
     S: FloatArray, tau: FloatArray, C: FloatArray, A: FloatArray, B: FloatArray,
     gyro: FloatArray, beta: FloatArray, gain: FloatArray, gsens: FloatArray, F: FloatArray,
