@@ -10,6 +10,10 @@ launches each; the cold runs each get a fresh cache directory):
 
     startup.cold rest_s=N attitude_s=N
     startup.warm rest_s=N attitude_s=N
+    startup.load before=N after=N cores=N
+
+(``startup.load``: the 1-minute load average before and after the runs, beside the core count:
+these are wall-clock times, which a busy machine stretches.)
 
 Goal (docs/gateway.md, start-up): REST within 5 s; the first attitude within 20 s cold and 3 s
 warm on a 2-core machine.
@@ -93,6 +97,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--runs", type=int, default=1, help="launches per kind (median)")
     parser.add_argument("--timeout", type=float, default=300.0, help="give up after S seconds")
     args = parser.parse_args(argv)
+    load_before = os.getloadavg()[0]
     cold: list[tuple[float, float]] = []
     warm: list[tuple[float, float]] = []
     with tempfile.TemporaryDirectory(prefix="stabplat-numba-") as tmp:
@@ -110,6 +115,10 @@ def main(argv: list[str]) -> int:
         if attitude != attitude:  # nan: some launch never showed an attitude
             print(f"startup.error no attitude within {args.timeout:g} s ({name})", file=sys.stderr)
             status = 1
+    print(
+        f"startup.load before={load_before:.2f} after={os.getloadavg()[0]:.2f} "
+        f"cores={os.cpu_count()}"
+    )
     return status
 
 

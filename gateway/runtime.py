@@ -14,6 +14,7 @@ of the gateway, builds them and wires them together; the parts know only what th
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -70,7 +71,7 @@ class Startup:
         self.gateway: Any = None
         self.phase: str | None = STARTING_KERNELS
         self.error: BaseException | None = None
-        self.launched_mono = time.monotonic()
+        self.launched_mono = time.monotonic() - (_process_age_s() or 0.0)  # the process's start
         self.ready_s: float | None = None
         self._lock = threading.Lock()
         self._abandoned = False
@@ -156,6 +157,19 @@ class Startup:
 
     def __repr__(self) -> str:
         return f"Startup(phase={self.phase!r}, ready_s={self.ready_s})"
+
+
+def _process_age_s() -> float | None:
+    """Seconds since this process started (Linux: /proc), so "N s after launch" in the log
+    counts the imports before the REST server too; None where that cannot be read."""
+    try:
+        with open("/proc/self/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()  # the name may hold spaces
+        since_boot_s = time.clock_gettime(time.CLOCK_BOOTTIME)
+        age = since_boot_s - int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22: starttime
+    except (OSError, ValueError, IndexError, AttributeError):  # not Linux: no /proc, no clock
+        return None
+    return age if 0.0 <= age < 86400.0 else None
 
 
 def _import_the_rest() -> None:

@@ -130,3 +130,16 @@ def test_another_kernel_module_is_compiled_by_its_warm_up(
         kernel_cache.fill_group("bare", {})
     with pytest.raises(ValueError, match="unknown kernel group"):
         kernel_cache.fill_group("nonesuch", {})
+
+
+_IMPORTED_MONO = time.monotonic()  # this process started before this module was imported
+
+
+def test_launch_times_count_from_the_process_start() -> None:
+    from gateway.runtime import Startup, _process_age_s
+
+    age = _process_age_s()
+    assert age is not None  # Linux: /proc and CLOCK_BOOTTIME
+    assert age >= time.monotonic() - _IMPORTED_MONO - 0.02  # starttime has 10 ms ticks
+    startup = Startup(GatewaySettings(), lambda s: None)
+    assert startup.launched_mono <= _IMPORTED_MONO + 0.02
