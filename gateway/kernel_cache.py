@@ -39,7 +39,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _children: list[subprocess.Popen[bytes]] = []  # running now (stop_children ends them)
-_stopped = threading.Event()  # stop_children was called: start no more children
+_stops: list[threading.Event] = []  # one per fill running now: set, it starts no more children
 # id(settings) -> (settings, the start_early thread filling for them, the groups it filled)
 _early: dict[int, tuple[GatewaySettings, threading.Thread, list[str]]] = {}
 
@@ -194,11 +194,31 @@ def _fill(
     started = time.monotonic()
     log.info("kernel cache cold for %s: compiling in child processes", ", ".join(cold))
     parallel = max(1, min(len(cold), os.cpu_count() or 1))
+    stopped = threading.Event()
+    _stops.append(stopped)
+    try:
+        _run_children(cold, payload, parallel, started, timeout_s, stopped, meanwhile)
+    finally:
+        _stops.remove(stopped)
+    log.info("kernels compiled in %.1f s", time.monotonic() - started)
+    return cold
+
+
+def _run_children(
+    cold: list[str],
+    payload: str,
+    parallel: int,
+    started: float,
+    timeout_s: float,
+    stopped: threading.Event,
+    meanwhile: Callable[[], object] | None,
+) -> None:
+    """Run one child per cold group, ``parallel`` at a time, until all ended or ``stopped``."""
     waiting = list(cold)
     running = 0
     ended: queue.Queue[tuple[str, subprocess.Popen[bytes], bytes | None]] = queue.Queue()
-    while (waiting and not _stopped.is_set()) or running:
-        while waiting and running < parallel and not _stopped.is_set():
+    while (waiting and not stopped.is_set()) or running:
+        while waiting and running < parallel and not stopped.is_set():
             group = waiting.pop(0)
             child = subprocess.Popen(
                 _child_command(group, payload),
@@ -228,8 +248,6 @@ def _fill(
         if child.returncode != 0:
             text = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["?"]
             log.warning("compiling the %s kernels failed (%s); continuing", group, text[0])
-    log.info("kernels compiled in %.1f s", time.monotonic() - started)
-    return cold
 
 
 def start_early(
@@ -278,7 +296,8 @@ def _collect(
 
 def stop_children() -> None:
     """End the compiling children (the gateway is stopping before it finished starting)."""
-    _stopped.set()
+    for stop in list(_stops):
+        stop.set()
     for child in list(_children):
         child.kill()
 

@@ -42,7 +42,7 @@ def _child(tmp_path: Path, sleep_s: dict[str, float]):  # type: ignore[no-untype
 def fresh(monkeypatch: pytest.MonkeyPatch) -> None:
     """No early fill and no stop carried over from another test."""
     monkeypatch.setattr(kernel_cache, "_early", {})
-    monkeypatch.setattr(kernel_cache, "_stopped", threading.Event())
+    monkeypatch.setattr(kernel_cache, "_stops", [])
     monkeypatch.setattr(kernel_cache, "_children", [])
 
 
@@ -110,6 +110,11 @@ def test_a_stop_ends_the_children_and_starts_no_other(
     assert time.monotonic() - stopped < 10.0
     assert spawned == ["estimator"]
     assert not (tmp_path / "estimator.end").exists()
+    # the stop ended that fill only: a later one (another start in this process) has children
+    monkeypatch.setattr(kernel_cache, "cold_groups", lambda s: ["gateway"])
+    assert kernel_cache.fill_cold_cache(GatewaySettings()) == ["gateway"]
+    assert spawned == ["estimator", "gateway"]
+    assert (tmp_path / "gateway.end").exists()
 
 
 def test_another_kernel_module_is_compiled_by_its_warm_up(
