@@ -12,7 +12,9 @@ second. With a warm cache it only reads the cache indexes (milliseconds per kern
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import importlib.metadata
 import json
 import logging
 import os
@@ -32,6 +34,7 @@ __all__ = [
     "cold_groups",
     "fill_cold_cache",
     "fill_group",
+    "probably_cold",
     "start_early",
     "stop_children",
 ]
@@ -106,6 +109,39 @@ def cold_groups(settings: GatewaySettings) -> list[str]:
     yet (or whose source or numba changed since)."""
     wanted = [g for g in GROUPS if g != "simulator" or settings.serial.port is None]
     return [g for g in wanted if not _is_filled(g)]
+
+
+def probably_cold(settings: GatewaySettings) -> bool:
+    """Whether a group this configuration needs looks unfilled, judged without importing
+    numba or a kernel module (:func:`cold_groups` imports both): its stamp is missing or
+    stale where numba keeps its cache by default (``NUMBA_CACHE_DIR``, else ``__pycache__``
+    beside the source). True when unsure; :func:`cold_groups` decides."""
+    try:
+        for group in GROUPS:
+            if group == "simulator" and settings.serial.port is not None:
+                continue
+            path, text = _expected_stamp(group)
+            if path.read_text() != text:
+                return True
+    except (OSError, ValueError, importlib.metadata.PackageNotFoundError):
+        return True
+    return False
+
+
+def _expected_stamp(group: str) -> tuple[Path, str]:
+    """:func:`_stamp` as numba's default cache locators place it, from paths alone."""
+    source = Path(__file__).resolve().parent.parent.joinpath(*GROUPS[group].split("."))
+    source = source.with_suffix(".py")
+    stat = source.stat()
+    version = importlib.metadata.version("numba")
+    text = f"{group} {stat.st_size} {stat.st_mtime_ns} {version} {sys.version}"
+    user_dir = os.environ.get("NUMBA_CACHE_DIR", "")
+    if user_dir:  # numba's UserProvidedCacheLocator
+        digest = hashlib.sha1(str(source.parent).encode()).hexdigest()
+        cache = Path(user_dir) / f"{source.parent.name}_{digest}"
+    else:  # numba's InTreeCacheLocator
+        cache = source.parent / "__pycache__"
+    return cache / f"stabplat-{group}.filled", text
 
 
 def _job(settings: GatewaySettings, lever_arm_m: tuple[float, float, float]) -> dict[str, Any]:
@@ -259,8 +295,8 @@ def start_early(
 
     ``stabplat run`` calls it before it imports the REST server: on a cold start the first
     children then compile on the core those imports leave idle (about 2 s of a start)."""
-    if id(settings) in _early:
-        return
+    if id(settings) in _early or not probably_cold(settings):
+        return  # warm: the starter thread's check is all there is to do
     filled: list[str] = []
 
     def fill() -> None:

@@ -70,6 +70,7 @@ def test_a_fill_begun_early_is_joined_not_repeated(
     command, spawned = _child(tmp_path, {"estimator": 1.0})
     monkeypatch.setattr(kernel_cache, "_child_command", command)
     monkeypatch.setattr(kernel_cache, "cold_groups", lambda s: ["estimator", "gateway"])
+    monkeypatch.setattr(kernel_cache, "probably_cold", lambda s: True)
     settings = GatewaySettings()
     asked: list[str] = []
 
@@ -99,6 +100,7 @@ def test_a_stop_ends_the_children_and_starts_no_other(
     monkeypatch.setattr(kernel_cache, "_child_command", command)
     monkeypatch.setattr(kernel_cache, "cold_groups", lambda s: ["estimator", "gateway"])
     monkeypatch.setattr(kernel_cache.os, "cpu_count", lambda: 1)
+    monkeypatch.setattr(kernel_cache, "probably_cold", lambda s: True)
     settings = GatewaySettings()
     kernel_cache.start_early(settings, lambda: (0.05, 0.05, 0.05))
     deadline = time.monotonic() + 20.0
@@ -148,3 +150,29 @@ def test_launch_times_count_from_the_process_start() -> None:
     assert age >= time.monotonic() - _IMPORTED_MONO - 0.02  # starttime has 10 ms ticks
     startup = Startup(GatewaySettings(), lambda s: None)
     assert startup.launched_mono <= _IMPORTED_MONO + 0.02
+
+
+@pytest.mark.parametrize("group", ["estimator", "simulator", "gateway"])
+def test_the_cheap_warm_check_looks_where_numba_keeps_the_stamps(group: str) -> None:
+    # start_early skips a warm start by this check, which imports neither numba nor the
+    # kernels: it must name the very file (and text) numba's own cache path gives
+    real = kernel_cache._stamp(group)
+    assert real is not None
+    assert kernel_cache._expected_stamp(group) == (real[0], real[1])
+
+
+def test_the_cheap_check_calls_an_empty_cache_cold(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh: None
+) -> None:
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert kernel_cache.probably_cold(GatewaySettings())
+    # and a warm one warm: every stamp where it would be, with what it would say
+    for group in kernel_cache.GROUPS:
+        path, text = kernel_cache._expected_stamp(group)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    assert not kernel_cache.probably_cold(GatewaySettings())
+    command, spawned = _child(tmp_path, {})
+    monkeypatch.setattr(kernel_cache, "_child_command", command)
+    kernel_cache.start_early(GatewaySettings(), lambda: (0.05, 0.05, 0.05))
+    assert kernel_cache._early == {} and spawned == []  # warm: no thread, no child
