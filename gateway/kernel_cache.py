@@ -12,12 +12,16 @@ second. With a warm cache it only reads the cache indexes (milliseconds per kern
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import importlib.metadata
 import json
 import logging
 import os
+import queue
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,14 +29,27 @@ from typing import Any
 
 from gateway.settings import GatewaySettings
 
-__all__ = ["GROUPS", "cold_groups", "fill_cold_cache", "fill_group", "stop_children"]
+__all__ = [
+    "GROUPS",
+    "cold_groups",
+    "fill_cold_cache",
+    "fill_group",
+    "probably_cold",
+    "start_early",
+    "stop_children",
+]
 
 log = logging.getLogger(__name__)
 
 _children: list[subprocess.Popen[bytes]] = []  # running now (stop_children ends them)
+_stops: list[threading.Event] = []  # one per fill running now: set, it starts no more children
+# id(settings) -> (settings, the start_early thread filling for them, the groups it filled)
+_early: dict[int, tuple[GatewaySettings, threading.Thread, list[str]]] = {}
 
 # group -> the module whose jitted functions it compiles (the estimator group compiles only the
-# estimator's: gateway._kernels is the gateway group's)
+# estimator's: gateway._kernels is the gateway group's), the costliest first (they start in this
+# order). A module other than these three defines ``warm_up()``, calling each of its kernels as
+# the gateway does; the simulator's group is compiled only when the simulator runs.
 GROUPS: dict[str, str] = {
     "estimator": "estimator._kernels",
     "estimator_filter": "estimator._filter_kernels",  # estimator3: the estimator warm-up fills it
@@ -91,10 +108,41 @@ def _mark_filled(group: str) -> None:
 def cold_groups(settings: GatewaySettings) -> list[str]:
     """The kernel groups this configuration needs that no child has compiled into this cache
     yet (or whose source or numba changed since)."""
-    wanted = ["estimator", "gateway"]
-    if settings.serial.port is None:
-        wanted.insert(1, "simulator")
+    wanted = [g for g in GROUPS if g != "simulator" or settings.serial.port is None]
     return [g for g in wanted if not _is_filled(g)]
+
+
+def probably_cold(settings: GatewaySettings) -> bool:
+    """Whether a group this configuration needs looks unfilled, judged without importing
+    numba or a kernel module (:func:`cold_groups` imports both): its stamp is missing or
+    stale where numba keeps its cache by default (``NUMBA_CACHE_DIR``, else ``__pycache__``
+    beside the source). True when unsure; :func:`cold_groups` decides."""
+    try:
+        for group in GROUPS:
+            if group == "simulator" and settings.serial.port is not None:
+                continue
+            path, text = _expected_stamp(group)
+            if path.read_text() != text:
+                return True
+    except (OSError, ValueError, importlib.metadata.PackageNotFoundError):
+        return True
+    return False
+
+
+def _expected_stamp(group: str) -> tuple[Path, str]:
+    """:func:`_stamp` as numba's default cache locators place it, from paths alone."""
+    source = Path(__file__).resolve().parent.parent.joinpath(*GROUPS[group].split("."))
+    source = source.with_suffix(".py")
+    stat = source.stat()
+    version = importlib.metadata.version("numba")
+    text = f"{group} {stat.st_size} {stat.st_mtime_ns} {version} {sys.version}"
+    user_dir = os.environ.get("NUMBA_CACHE_DIR", "")
+    if user_dir:  # numba's UserProvidedCacheLocator
+        digest = hashlib.sha1(str(source.parent).encode()).hexdigest()
+        cache = Path(user_dir) / f"{source.parent.name}_{digest}"
+    else:  # numba's InTreeCacheLocator
+        cache = source.parent / "__pycache__"
+    return cache / f"stabplat-{group}.filled", text
 
 
 def _job(settings: GatewaySettings, lever_arm_m: tuple[float, float, float]) -> dict[str, Any]:
@@ -138,6 +186,11 @@ def fill_group(group: str, job: dict[str, Any]) -> None:
             batch=job["batch"],
         )  # fmt: skip
         board.step(job["batch"] * 10)
+    elif group in GROUPS:  # any other kernel module: its own warm_up() calls every kernel
+        warm_up = getattr(importlib.import_module(GROUPS[group]), "warm_up", None)
+        if not callable(warm_up):
+            raise ValueError(f"kernel module {GROUPS[group]} has no warm_up() to compile it")
+        warm_up()
     else:
         raise ValueError(f"unknown kernel group {group!r}; choose from {sorted(GROUPS)}")
 
@@ -151,8 +204,25 @@ def fill_cold_cache(
     """Compile the cold groups in child processes, at most one per core at a time; returns
     the groups filled. A child that fails is logged; the gateway then compiles in-process.
 
+    The groups start in :data:`GROUPS` order (the costliest first) and the next one starts as
+    soon as *any* running child ends, so no core idles while another group waits.
     ``meanwhile()`` runs here once the first children are started (the gateway imports what
     it needs then, instead of after them), or at once when nothing is cold."""
+    early = _early.get(id(settings))
+    if early is not None and early[0] is settings:  # start_early began this fill: wait for it
+        if meanwhile is not None:
+            meanwhile()
+        early[1].join(timeout_s)
+        return list(early[2])
+    return _fill(settings, json.dumps(_job(settings, lever_arm_m)), timeout_s, meanwhile)
+
+
+def _fill(
+    settings: GatewaySettings,
+    payload: str,
+    timeout_s: float,
+    meanwhile: Callable[[], object] | None,
+) -> list[str]:
     cold = cold_groups(settings)
     if not cold:
         if meanwhile is not None:
@@ -160,44 +230,111 @@ def fill_cold_cache(
         return []
     started = time.monotonic()
     log.info("kernel cache cold for %s: compiling in child processes", ", ".join(cold))
-    payload = json.dumps(_job(settings, lever_arm_m))
     parallel = max(1, min(len(cold), os.cpu_count() or 1))
-    waiting = list(cold)
-    running: list[tuple[str, subprocess.Popen[bytes]]] = []
-    while waiting or running:
-        while waiting and len(running) < parallel:
-            group = waiting.pop(0)
-            child = subprocess.Popen(
-                [sys.executable, "-m", "gateway.kernel_cache", group, payload],
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.PIPE,
-            )
-            running.append((group, child))
-            _children.append(child)
-        if meanwhile is not None:
-            meanwhile()
-            meanwhile = None
-        group, child = running.pop(0)
-        try:
-            _, err = child.communicate(timeout=max(1.0, timeout_s - (time.monotonic() - started)))
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.communicate()
-            log.warning("compiling the %s kernels took too long; continuing in-process", group)
-            continue
-        finally:
-            if child in _children:
-                _children.remove(child)
-        if child.returncode != 0:
-            tail = err.decode(errors="replace").strip().splitlines()[-1:] or ["?"]
-            log.warning("compiling the %s kernels failed (%s); continuing", group, tail[0])
+    stopped = threading.Event()
+    _stops.append(stopped)
+    try:
+        _run_children(cold, payload, parallel, started, timeout_s, stopped, meanwhile)
+    finally:
+        _stops.remove(stopped)
     log.info("kernels compiled in %.1f s", time.monotonic() - started)
     return cold
 
 
+def _run_children(
+    cold: list[str],
+    payload: str,
+    parallel: int,
+    started: float,
+    timeout_s: float,
+    stopped: threading.Event,
+    meanwhile: Callable[[], object] | None,
+) -> None:
+    """Run one child per cold group, ``parallel`` at a time, until all ended or ``stopped``."""
+    waiting = list(cold)
+    running = 0
+    ended: queue.Queue[tuple[str, subprocess.Popen[bytes], bytes | None]] = queue.Queue()
+    while (waiting and not stopped.is_set()) or running:
+        while waiting and running < parallel and not stopped.is_set():
+            group = waiting.pop(0)
+            child = subprocess.Popen(
+                _child_command(group, payload),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
+            )
+            _children.append(child)
+            threading.Thread(
+                target=_collect, args=(group, child, ended), name=f"stabplat-kernels-{group}",
+                daemon=True,
+            ).start()  # fmt: skip
+            running += 1
+        if meanwhile is not None:
+            meanwhile()
+            meanwhile = None
+        left_s = timeout_s - (time.monotonic() - started)
+        try:
+            group, child, err = ended.get(timeout=max(1.0, left_s))
+        except queue.Empty:
+            log.warning("compiling kernels took over %.0f s; continuing in-process", timeout_s)
+            stop_children()
+            break
+        running -= 1
+        if child in _children:
+            _children.remove(child)
+        if child.returncode != 0:
+            text = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["?"]
+            log.warning("compiling the %s kernels failed (%s); continuing", group, text[0])
+
+
+def start_early(
+    settings: GatewaySettings, lever_arm_m: Callable[[], tuple[float, float, float]]
+) -> None:
+    """Begin :func:`fill_cold_cache` for ``settings`` now, on a thread of its own (which also
+    calls ``lever_arm_m()``); a later ``fill_cold_cache`` of the same settings object waits
+    for this one instead of starting another.
+
+    ``stabplat run`` calls it before it imports the REST server: on a cold start the first
+    children then compile on the core those imports leave idle (about 2 s of a start)."""
+    if id(settings) in _early or not probably_cold(settings):
+        return  # warm: the starter thread's check is all there is to do
+    filled: list[str] = []
+
+    def fill() -> None:
+        try:
+            payload = json.dumps(_job(settings, lever_arm_m()))
+            filled.extend(_fill(settings, payload, 600.0, None))
+        except Exception:  # the gateway then compiles what is missing in-process
+            log.exception("filling the kernel cache in child processes failed")
+
+    thread = threading.Thread(target=fill, name="stabplat-kernel-cache", daemon=True)
+    _early[id(settings)] = (settings, thread, filled)
+    thread.start()
+
+
+def _child_command(group: str, payload: str) -> list[str]:
+    """The command line of the child that compiles ``group`` (see the module's docstring)."""
+    return [sys.executable, "-m", "gateway.kernel_cache", group, payload]
+
+
+def _collect(
+    group: str,
+    child: subprocess.Popen[bytes],
+    ended: queue.Queue[tuple[str, subprocess.Popen[bytes], bytes | None]],
+) -> None:
+    """Wait for one child (reading its stderr, so it never blocks on a full pipe) and report
+    it to :func:`fill_cold_cache`."""
+    try:
+        _, err = child.communicate()
+    except (OSError, ValueError):  # killed by stop_children while we read
+        err = None
+    ended.put((group, child, err))
+
+
 def stop_children() -> None:
     """End the compiling children (the gateway is stopping before it finished starting)."""
+    for stop in list(_stops):
+        stop.set()
     for child in list(_children):
         child.kill()
 
