@@ -19,6 +19,8 @@ return new arrays.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -26,12 +28,15 @@ from numpy.typing import NDArray
 __all__ = ["predict_covariance_jit", "schmidt_update_jit"]
 
 FloatArray = NDArray[np.float64]
+# as estimator._kernels: cached, and no C-callable wrapper (nothing calls these from C; it
+# would be compiled with every kernel on a first start)
+_JIT: dict[str, Any] = {"cache": True, "no_cfunc_wrapper": True}
 
 # Φ's rows 0:3 reach columns 0:30 (φ, b, m, a, vec(δM), vec(G)); see process.transition_rows
 _TOP_COLS = 30
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def predict_covariance_jit(
     p: FloatArray,
     r: FloatArray,
@@ -109,7 +114,7 @@ def predict_covariance_jit(
     return m
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def schmidt_update_jit(
     x: FloatArray,
     p: FloatArray,

@@ -52,10 +52,24 @@ _early: dict[int, tuple[GatewaySettings, threading.Thread, list[str]]] = {}
 # the gateway does; the simulator's group is compiled only when the simulator runs.
 GROUPS: dict[str, str] = {
     "estimator": "estimator._kernels",
-    "estimator_filter": "estimator._filter_kernels",  # estimator3: the estimator warm-up fills it
     "simulator": "simulator._kernels",
     "gateway": "gateway._kernels",
 }
+
+
+# kernel modules a group's warm-up compiles besides its own (the estimator's filter step runs
+# inside its warm-up): their sources are in the group's stamp, so an edit of one reads as cold
+ALSO_COMPILED: dict[str, tuple[str, ...]] = {"estimator": ("estimator._filter_kernels",)}
+
+
+def _stamp_text(group: str, version: str) -> str:
+    """What a filled group's stamp says: each source's size and time, numba's and Python's
+    versions (from paths alone: no import)."""
+    root = Path(__file__).resolve().parent.parent
+    names = (GROUPS[group], *ALSO_COMPILED.get(group, ()))
+    stats = [root.joinpath(*n.split(".")).with_suffix(".py").stat() for n in names]
+    sources = " ".join(f"{st.st_size} {st.st_mtime_ns}" for st in stats)
+    return f"{group} {sources} {version} {sys.version}"
 
 
 def _dispatchers(module_name: str) -> list[Any]:
@@ -77,10 +91,7 @@ def _stamp(group: str) -> tuple[Path, str] | None:
     cache_path = getattr(cache, "_cache_path", None)
     if cache_path is None:
         return None
-    module = importlib.import_module(GROUPS[group])
-    source = Path(str(module.__file__)).stat()
-    text = f"{group} {source.st_size} {source.st_mtime_ns} {numba.__version__} {sys.version}"
-    return Path(cache_path) / f"stabplat-{group}.filled", text
+    return Path(cache_path) / f"stabplat-{group}.filled", _stamp_text(group, numba.__version__)
 
 
 def _is_filled(group: str) -> bool:
@@ -133,9 +144,7 @@ def _expected_stamp(group: str) -> tuple[Path, str]:
     """:func:`_stamp` as numba's default cache locators place it, from paths alone."""
     source = Path(__file__).resolve().parent.parent.joinpath(*GROUPS[group].split("."))
     source = source.with_suffix(".py")
-    stat = source.stat()
-    version = importlib.metadata.version("numba")
-    text = f"{group} {stat.st_size} {stat.st_mtime_ns} {version} {sys.version}"
+    text = _stamp_text(group, importlib.metadata.version("numba"))
     user_dir = os.environ.get("NUMBA_CACHE_DIR", "")
     if user_dir:  # numba's UserProvidedCacheLocator
         digest = hashlib.sha1(str(source.parent).encode()).hexdigest()
