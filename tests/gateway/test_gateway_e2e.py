@@ -248,6 +248,28 @@ def test_rest_example_points_the_simulated_platform(tmp_path: Path) -> None:
         assert served.client.get("/setpoint").json()["pitch"]["angle_deg"] == 5.0
 
 
+def test_the_rest_example_waits_for_a_gateway_that_is_not_up_yet(tmp_path: Path) -> None:
+    # `make run` then at once `make point`: the example waits (saying for what) instead of
+    # failing on a refused connection or a 503 "starting"
+    settings = make_settings(tmp_path, http={"token": TOKEN})
+    url = f"http://127.0.0.1:{settings.http.port}"
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "examples" / "point_platform.py"), "--url", url,
+         "--token", TOKEN, "--pitch", "5", "--seconds", "1", "--wait", "60"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        time.sleep(1.5)  # the example is already waiting when the gateway starts
+        with serve(settings, token=TOKEN, wait_for_gateway=False) as served:
+            out, err = proc.communicate(timeout=60)
+            assert proc.returncode == 0, err
+            assert "waiting for the gateway" in err
+            assert "tracking error" in out
+            assert served.client.get("/setpoint").json()["pitch"]["angle_deg"] == 5.0
+    finally:
+        proc.kill()
+
+
 def test_drift_estimate_goes_back_to_the_board_when_enabled(tmp_path: Path) -> None:
     from gateway.feedback import FeedbackGate
     from gateway.service import Gateway
