@@ -33,7 +33,9 @@ def test_quat_from_euler_is_rx_ry_rz(roll: float, pitch: float, az: float) -> No
     wrapped = np.angle(np.exp(1j * (np.asarray(back) - (roll, pitch, az))))
     assert np.allclose(wrapped, 0.0, atol=1e-9)
     assert np.allclose(quat.from_euler([roll, pitch, az]), q, atol=1e-15)
-    assert np.allclose(quat.to_euler(q), back, atol=1e-12)
+    # the two implementations agree, modulo 2π (at ±π one rounding may give π, the other -π)
+    apart = np.angle(np.exp(1j * (quat.to_euler(q) - np.asarray(back))))
+    assert np.allclose(apart, 0.0, atol=1e-12)
 
 
 @given(angles, small, angles, angles, small, angles, st.tuples(*[st.floats(-2, 2)] * 3))
