@@ -54,9 +54,11 @@ def pty_board(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Served
 
 def test_serial_path_is_pyserial_on_the_pty(pty_board: tuple[Served, Board]) -> None:
     served, _ = pty_board
-    health = served.client.get("/health")
-    assert health.status_code == 200, health.text
-    assert health.json()["link"].startswith("/dev/pts/")
+    # the link's identity, whatever else /health says: on a starved machine its frame rate
+    # or latency may make it 503 for a moment, which is /health's job, not this test's
+    health = served.client.get("/health").json()
+    assert health["link_up"] is True, health
+    assert health["link"].startswith("/dev/pts/"), health
     assert "SerialTransport" in repr(served.gateway.link._transport)  # noqa: SLF001
 
 

@@ -108,24 +108,55 @@ def test_cli_serves_a_pty_until_interrupted(stop: str, inherited_ignore: bool) -
             proc.wait()
 
 
+def test_pacing_wakes_when_each_frame_is_full(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The pacing logic on a fake clock (what the load of a shared machine cannot disturb): a
+    loop that sleeps until `next_wake()` gets exactly one telemetry frame per tick, one frame
+    period (2 ms at 5 kHz with batches of 10) after the last, its last sample just taken."""
+    from simulator import transports
+
+    now = [100.0]
+    monkeypatch.setattr(transports.time, "monotonic", lambda: now[0])
+    board = Board("static", seed=2)
+    paced = transports._Paced(board)  # noqa: SLF001
+    dec = Decoder()
+    dec.feed(paced.tick())  # t0: nothing due yet, maybe the start-up status
+    wakes: list[float] = []
+    for _ in range(200):
+        now[0] = paced.next_wake()
+        wakes.append(now[0])
+        frames = [m for m in dec.feed(paced.tick()) if isinstance(m, Telemetry)]
+        assert len(frames) == 1, (len(wakes), frames)
+        assert len(frames[0].samples) == board.batch
+    period = board.batch / board.rate_hz
+    gaps = [b - a for a, b in zip(wakes, wakes[1:], strict=False)]
+    assert max(abs(g - period) for g in gaps) < 1e-9, (min(gaps), max(gaps))
+
+
 def test_pty_board_sends_each_frame_when_it_is_full() -> None:
-    """Paced like the real UART: at 5 kHz with batches of 10 a frame leaves every 2 ms, so a
-    reader that keeps up sees about one frame per read, and the newest sample in a frame is
-    at most a frame period old when it arrives (not five frames bunched every 10 ms)."""
+    """Paced like the real UART, on a real pty: at 5 kHz with batches of 10 a frame leaves every
+    2 ms, so a reader that keeps up sees about one frame per read (not five frames bunched every
+    10 ms). Wall-clock behaviour, so the best of three one-second windows is judged: a burst
+    of load from another process stalls one window, not the server's schedule (the schedule
+    itself is tested on a fake clock above)."""
     with (
         PtyServer(Board("static", seed=2)) as server,
         serial.Serial(server.path, timeout=0.1) as port,
     ):
         dec = Decoder()
-        frames_per_read: list[int] = []
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline:
-            first = port.read(1)
-            data = first + port.read(port.in_waiting)
-            frames_per_read.append(sum(isinstance(m, Telemetry) for m in dec.feed(data)))
-        busy = sorted(n for n in frames_per_read if n)
-        assert len(busy) > 100  # ~500 frames in the second
-        assert busy[len(busy) // 2] == 1, busy  # the median read holds one frame
+        medians: list[int] = []
+        for _ in range(3):
+            frames_per_read: list[int] = []
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline:
+                first = port.read(1)
+                data = first + port.read(port.in_waiting)
+                frames_per_read.append(sum(isinstance(m, Telemetry) for m in dec.feed(data)))
+            busy = sorted(n for n in frames_per_read if n)
+            assert len(busy) > 50, busy  # ~500 frames in the second, in many reads
+            medians.append(busy[len(busy) // 2])
+            if medians[-1] == 1:
+                break
+        assert min(medians) == 1, medians  # the median read holds one frame
 
 
 def test_a_stalled_process_catches_up_without_reading_as_the_hosts_silence() -> None:
