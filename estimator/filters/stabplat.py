@@ -144,6 +144,11 @@ class StabplatEstimator(Estimator):
         # the time over which the turn rate that releases the accelerometer bias is averaged,
         # s (0: each block's own rate; docs/estimator.md, "Error growth over 15 minutes")
         self.bias_turn_mean_s = float(params.pop("bias_turn_mean_s", 0.0))
+        # the window over which the net angle turned releases it (None: the Gauss-Markov
+        # drift's correlation time, the time of bias_excitation_rate's argument; 0: each
+        # block's own turn rate, the rule before the net angle)
+        window = params.pop("bias_turn_window_s", None)
+        self.bias_turn_window_s = self.model.gyro_gm_tau_s if window is None else float(window)
         # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
         if bool(params.pop("lag_compensation", True)):
             self._lead_gyro, self._lead_acc = sensor_leads(self.model, self.rate_hz)
@@ -219,6 +224,11 @@ class StabplatEstimator(Estimator):
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
         self._turn_mean = np.zeros(3)  # rad/s, the turn rate low-passed over bias_turn_mean_s
+        # the block attitudes (platform → ENU) of the last bias_turn_window_s, a ring
+        n_turn = max(int(math.ceil(self.bias_turn_window_s * self.filter_rate_hz)), 1) + 1
+        self._turn_ring = np.zeros((n_turn, 3, 3))
+        self._turn_t = np.full(n_turn, -math.inf)
+        self._turn_i = 0
         # per-sample noise variance of each pair term s_i = Δa_i / (2 L_i) and of the gyros
         self._two_lever = 2.0 * self.lever_arm_m
         self._pair_term_var = (math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / self._two_lever) ** 2
@@ -646,11 +656,36 @@ class StabplatEstimator(Estimator):
             a = min(blk.dt / self.bias_turn_mean_s, 1.0)
             self._turn_mean += a * (w_turn - self._turn_mean)
             w_turn = self._turn_mean
-        turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
+            turning = math.sqrt(float(w_turn.dot(w_turn)))
+        else:
+            turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
+            if self.bias_turn_window_s > 0.0:
+                turning = min(turning, self._net_turn_rate(blk.r_mid))
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update_jit(
             self.kf.x, self.kf.P, zz, hh, np.array(r_diag), consider)
         return x
+
+    def _net_turn_rate(self, r_mid: FloatArray) -> float:
+        """The net angle the platform has turned over the last ``bias_turn_window_s`` (the
+        angle of ``R_now R_thenᵀ``) over the time it spans, rad/s (0 until the window is full).
+
+        ``bias_excitation_rate`` compares how far ``R a`` moves over one correlation time
+        with how far the drift moves the tilt in it: what moves ``R a`` is the net rotation
+        over that time, not the rate. A rocking platform turns by no net angle over its
+        periods, while its mount's lever-arm accelerations, in phase with the rocking, look
+        like a bias (docs/estimator.md, "Error growth over 15 minutes")."""
+        i = self._turn_i
+        n = len(self._turn_t)
+        self._turn_ring[i] = r_mid
+        self._turn_t[i] = self._t_elapsed
+        self._turn_i = (i + 1) % n
+        j = self._turn_i  # the oldest entry
+        span = self._t_elapsed - float(self._turn_t[j])
+        if not math.isfinite(span) or span <= 0.0:  # the window has not passed yet
+            return 0.0
+        cos_angle = 0.5 * (float((r_mid * self._turn_ring[j]).sum()) - 1.0)
+        return math.acos(min(max(cos_angle, -1.0), 1.0)) / span
 
     def _inject(self, x: FloatArray, q_end: FloatArray, f_plat: FloatArray) -> None:
         """The error state into the nominal one, then reset to zero."""

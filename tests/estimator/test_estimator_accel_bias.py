@@ -36,25 +36,54 @@ def _rocking(seconds: float, rate_hz: float, amp_deg: float, period_s: float,
 
 def test_a_rocking_mast_does_not_teach_an_accelerometer_bias() -> None:
     """±6° of roll every 8 s (4.7 °/s peak: above the rate at which the bias is worth learning
-    from a steady turn) 8 m up a mast: 1.5 m/s² of lateral acceleration in phase with the roll,
-    which, averaged against the rocking, looks like a bias. The sensors have none. With the
-    turn rate averaged over 5 s (``bias_turn_mean_s``) the filter does not invent one; with
-    each block's own rate (the default, kept for BROAD's trial 04: docs/estimator.md) it
-    learns about 0.27 m/s². The tilt error stays bounded (0.74° RMS over the last 50 s: the
-    in-phase acceleration still pulls the gravity direction)."""
+    from a steady turn) 8 m up a mast: lateral acceleration in phase with the roll, which,
+    averaged against the rocking, looks like a bias. The sensors have none. Released on each
+    block's own turn rate (``bias_turn_window_s=0``, the rule before the net angle) the filter
+    learns about 0.27 m/s²; with the default (the net angle turned over the drift's
+    correlation time must also reach that rate) and with the turn rate averaged over 5 s
+    (``bias_turn_mean_s``) it does not invent one. The tilt error stays bounded (the in-phase
+    acceleration still pulls the gravity direction)."""
     rate = 200.0
     t, gyro, f, q = _rocking(150.0, rate, 6.0, 8.0, 8.0)
     learnt = {}
-    for mean_s in (0.0, 5.0):
-        est = make_estimator("stabplat", rate_hz=rate, earth_rate=False,
-                             bias_turn_mean_s=mean_s)
+    tilt_rms = {}
+    for name, kw in {"block rate": {"bias_turn_window_s": 0.0}, "net angle": {},
+                     "mean rate": {"bias_turn_window_s": 0.0, "bias_turn_mean_s": 5.0}}.items():
+        est = make_estimator("stabplat", rate_hz=rate, earth_rate=False, **kw)
         parts = [est.update(t[i:i + 1000], gyro[i:i + 1000], f[i:i + 1000])
                  for i in range(0, len(t), 1000)]
-        learnt[mean_s] = float(np.abs(est.acc_bias).max())
-    assert learnt[0.0] > 0.1  # m/s²: the prior's σ is 0.035, the truth zero
-    assert learnt[5.0] < 0.02
+        learnt[name] = float(np.abs(est.acc_bias).max())
+        out_q = np.concatenate([p.q for p in parts])
+        up_est = quat.rotate(quat.conjugate(out_q), np.array([0.0, 0.0, 1.0]))
+        up_true = quat.rotate(quat.conjugate(q), np.array([0.0, 0.0, 1.0]))
+        tilt = np.degrees(np.arccos(np.clip((up_est * up_true).sum(axis=1), -1.0, 1.0)))
+        tilt_rms[name] = float(np.sqrt(np.mean(tilt[t > 100.0] ** 2)))
+    assert learnt["block rate"] > 0.1  # m/s²: the prior's σ is 0.035, the truth zero
+    assert learnt["net angle"] < 0.02
+    assert learnt["mean rate"] < 0.02
+    assert tilt_rms["net angle"] < 1.5
+
+
+def test_a_steady_turn_still_releases_the_accelerometer_bias() -> None:
+    """The net-angle rule must not hold the bias where a turn does separate it: a platform
+    tumbling at 10 °/s about its X axis (horizontal) with 0.08 m/s² of bias on its Y and Z
+    accelerometers (2.3 σ of the prior), ideal otherwise. The bias then turns in ENU while
+    gravity does not, so the filter learns it and the tilt stays at a hundredth of a degree
+    (with the bias held at zero it would be off by 0.5°)."""
+    rate = 200.0
+    n = int(120.0 * rate)
+    t = np.arange(1, n + 1) / rate
+    w = math.radians(10.0)
+    gyro = np.tile([w, 0.0, 0.0], (n, 1))
+    q_true = quat.exp_map(np.stack([w * t, np.zeros(n), np.zeros(n)], axis=1))
+    bias = np.array([0.0, 0.08, 0.08])
+    f = quat.rotate(quat.conjugate(q_true), np.array([0.0, 0.0, G])) + bias
+    est = make_estimator("stabplat", rate_hz=rate, earth_rate=False)
+    parts = [est.update(t[i:i + 1000], gyro[i:i + 1000], f[i:i + 1000])
+             for i in range(0, n, 1000)]
+    np.testing.assert_allclose(est.acc_bias, bias, atol=0.01)
     out_q = np.concatenate([p.q for p in parts])
     up_est = quat.rotate(quat.conjugate(out_q), np.array([0.0, 0.0, 1.0]))
-    up_true = quat.rotate(quat.conjugate(q), np.array([0.0, 0.0, 1.0]))
+    up_true = quat.rotate(quat.conjugate(q_true), np.array([0.0, 0.0, 1.0]))
     tilt = np.degrees(np.arccos(np.clip((up_est * up_true).sum(axis=1), -1.0, 1.0)))
-    assert float(np.sqrt(np.mean(tilt[t > 100.0] ** 2))) < 1.5
+    assert float(np.sqrt(np.mean(tilt[t > 60.0] ** 2))) < 0.1
