@@ -668,7 +668,8 @@ class StabplatEstimator(Estimator):
 
     def _net_turn_rate(self, r_mid: FloatArray) -> float:
         """The net angle the platform has turned over the last ``bias_turn_window_s`` (the
-        angle of ``R_now R_thenᵀ``) over the time it spans, rad/s (0 until the window is full).
+        angle of ``R_now R_thenᵀ``) over the window, rad/s (while it fills, the angle since
+        the first block over the whole window).
 
         ``bias_excitation_rate`` compares how far ``R a`` moves over one correlation time
         with how far the drift moves the tilt in it: what moves ``R a`` is the net rotation
@@ -681,11 +682,12 @@ class StabplatEstimator(Estimator):
         self._turn_t[i] = self._t_elapsed
         self._turn_i = (i + 1) % n
         j = self._turn_i  # the oldest entry
+        if not math.isfinite(float(self._turn_t[j])):  # not yet a window: the first block's
+            j = 0
         span = self._t_elapsed - float(self._turn_t[j])
-        if not math.isfinite(span) or span <= 0.0:  # the window has not passed yet
-            return 0.0
         cos_angle = 0.5 * (float((r_mid * self._turn_ring[j]).sum()) - 1.0)
-        return math.acos(min(max(cos_angle, -1.0), 1.0)) / span
+        # over the whole window even while it fills: a net angle of rate × window is needed
+        return math.acos(min(max(cos_angle, -1.0), 1.0)) / max(span, self.bias_turn_window_s)
 
     def _inject(self, x: FloatArray, q_end: FloatArray, f_plat: FloatArray) -> None:
         """The error state into the nominal one, then reset to zero."""
