@@ -320,12 +320,18 @@ class StabplatEstimator(Estimator):
         # the specific force, its Jacobian and the turn rate pass the same two stages at once
         now = np.concatenate((f_ref, hz_block.reshape(-1), (turn_rate,)))
         if self._lp is None:
-            self._lp = np.vstack((now, now))
-        else:
-            a = 1.0 - math.exp(-2.0 * window / tau)
-            lp = self._lp
-            lp[0] += a * (now - lp[0])
-            lp[1] += a * (lp[0] - lp[1])
+            # start from the alignment's level (the attitude was levelled on the mean
+            # specific force of the alignment second), not from this one block: in vibration
+            # a single block is tens of degrees off, and the low-pass would hold that offset
+            # for seconds while the filter follows it (vehicle: 0.6° → 4.4° in 4 s)
+            start = now.copy()
+            start[0:3] = (0.0, 0.0, self._g_ref)
+            start[-1] = 0.0
+            self._lp = np.vstack((start, start))
+        a = 1.0 - math.exp(-2.0 * window / tau)
+        lp = self._lp
+        lp[0] += a * (now - lp[0])
+        lp[1] += a * (lp[0] - lp[1])
         f_lp = self._lp[1, 0:3]
         hz = self._lp[1, 3 : 3 + 2 * NX].reshape(2, NX).copy()
         lp_turn = float(self._lp[1, -1])
