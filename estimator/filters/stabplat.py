@@ -129,8 +129,10 @@ class StabplatEstimator(Estimator):
         # what of the linear acceleration survives that low-pass, for the reported σ: this
         # fraction of the raw blocks' unexplained power, and the gyros' relative error
         # (scale, misalignment) times the angle turned over the time constant
-        self.lp_residual_fraction = float(params.pop("lp_residual_fraction", 0.006))
-        self.lp_rotation_error = float(params.pop("lp_rotation_error", 0.001))
+        frac = params.pop("lp_residual_fraction", None)
+        self.lp_residual_fraction = None if frac is None else float(frac)
+        rot = params.pop("lp_rotation_error", None)
+        self.lp_rotation_error = None if rot is None else float(rot)
         # how many time constants one low-passed direction counts for, as independent
         # measurements go (1: one per τ, which left the ship's gyro drift uncorrected for
         # too long: docs/estimator.md)
@@ -209,6 +211,8 @@ class StabplatEstimator(Estimator):
         # (rows: the first and the second stage) of [f (3, ENU), vec(H) (2 NX), turn rate]
         self._lp: FloatArray | None = None
         self._raw_var = 0.0
+        self._raw_dvar = 0.0  # the power of the raw direction's rate of change, rad²/s²
+        self._zb_prev: FloatArray | None = None
         self._lp_innovation_var = 0.0
         self._lp_resid2 = 0.0
         self._t_elapsed = 0.0
@@ -353,8 +357,26 @@ class StabplatEstimator(Estimator):
         self._raw_var += wr * (min(max(raw_power, 0.0), 0.25) - self._raw_var)
         disturbance2 = max(m.acc_disturbance**2 + sustained,
                            self._lp_innovation_var * self.gravity**2)
-        resid2 = (self.lp_residual_fraction * self._raw_var
-                  + (self.lp_rotation_error * lp_turn * tau) ** 2)
+        # ... and how fast it changes (the block-to-block derivative's power, its white
+        # noise removed), which gives the motion's mean angular frequency (Rice's ω² =
+        # E[ż²] / E[z²]); the two stages of τ/2 pass (1 + (ω τ/2)²)⁻² of its power
+        noise_block = a_sample**2 / max(n_window, 1) / self.gravity**2
+        if self._zb_prev is not None and window > 0.0:
+            dz = (zb - self._zb_prev) / window
+            d_power = 0.5 * float(dz @ dz) - 2.0 * noise_block / window**2
+            self._raw_dvar += wr * (max(d_power, 0.0) - self._raw_dvar)
+        self._zb_prev = zb
+        if self.lp_residual_fraction is None:
+            w2 = self._raw_dvar / max(self._raw_var, 1e-18)
+            passed = self._raw_var / (1.0 + 0.25 * w2 * tau * tau) ** 2
+        else:
+            passed = self.lp_residual_fraction * self._raw_var
+        if self.lp_rotation_error is None:
+            # the gyros' relative error as the filter knows it: E|δM u|² for a random axis u
+            rel2 = float(np.trace(p[GYRO_SCALE, GYRO_SCALE])) / 3.0
+        else:
+            rel2 = self.lp_rotation_error**2
+        resid2 = passed + rel2 * (lp_turn * tau) ** 2
         sig2 = (noise2 + disturbance2) / self.gravity**2
         sig2, self._lp_innovation_var = gate_and_adapt(
             z, hz @ p @ hz.T, sig2, noise2, self.gravity, self._lp_innovation_var,
