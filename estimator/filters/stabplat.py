@@ -146,11 +146,13 @@ class StabplatEstimator(Estimator):
         # the time over which the turn rate that releases the accelerometer bias is averaged,
         # s (0: each block's own rate; docs/estimator.md, "Error growth over 15 minutes")
         self.bias_turn_mean_s = float(params.pop("bias_turn_mean_s", 0.0))
-        # the window over which the net angle turned releases it (None: the Gauss-Markov
-        # drift's correlation time, the time of bias_excitation_rate's argument; 0: each
-        # block's own turn rate, the rule before the net angle)
+        # the window over which the net angle turned must also reach bias_excitation_rate
+        # (None: twice the Gauss-Markov drift's correlation time, the time of that rate's
+        # argument, so that a roll period up to it turns by no net angle; 0: each block's own
+        # turn rate alone, the rule before the net angle; docs/estimator.md)
         window = params.pop("bias_turn_window_s", None)
-        self.bias_turn_window_s = self.model.gyro_gm_tau_s if window is None else float(window)
+        self.bias_turn_window_s = (2.0 * self.model.gyro_gm_tau_s if window is None
+                                   else float(window))
         # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
         if bool(params.pop("lag_compensation", True)):
             self._lead_gyro, self._lead_acc = sensor_leads(self.model, self.rate_hz)
@@ -699,7 +701,7 @@ class StabplatEstimator(Estimator):
         angle of ``R_now R_thenᵀ``) over the window, rad/s (while it fills, the angle since
         the first block over the whole window).
 
-        ``bias_excitation_rate`` compares how far ``R a`` moves over one correlation time
+        ``bias_excitation_rate`` compares how far ``R a`` moves over a correlation time
         with how far the drift moves the tilt in it: what moves ``R a`` is the net rotation
         over that time, not the rate. A rocking platform turns by no net angle over its
         periods, while its mount's lever-arm accelerations, in phase with the rocking, look

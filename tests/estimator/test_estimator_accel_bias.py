@@ -39,7 +39,7 @@ def test_a_rocking_mast_does_not_teach_an_accelerometer_bias() -> None:
     from a steady turn) 8 m up a mast: lateral acceleration in phase with the roll, which,
     averaged against the rocking, looks like a bias. The sensors have none. Released on each
     block's own turn rate (``bias_turn_window_s=0``, the rule before the net angle) the filter
-    learns about 0.27 m/s²; with the default (the net angle turned over the drift's
+    learns about 0.27 m/s²; with the default (the net angle turned over twice the drift's
     correlation time must also reach that rate) and with the turn rate averaged over 5 s
     (``bias_turn_mean_s``) it does not invent one. The tilt error stays bounded (the in-phase
     acceleration still pulls the gravity direction)."""
