@@ -101,9 +101,13 @@ class StabplatEstimator(Estimator):
     ``zero_rate`` (bool, rest updates), ``squared_rate`` (bool, pair-difference updates),
     ``initial_tilt_sigma_deg``, ``g_sensitivity_states`` (bool, G estimated instead of
     considered), ``pair_leak_states`` (bool, the leakage states D), ``lag_compensation``
-    (bool, undo the sensors' output filters), ``bias_turn_mean_s`` (the time over which the
-    turn rate that releases the accelerometer bias is averaged; 0, the default: each block's
-    own), and the tuning-free windows of
+    (bool, undo the sensors' output filters), ``bias_turn_window_s`` (the window whose net
+    angle, with the block's own turn rate, must reach ``bias_excitation_rate`` for the
+    accelerometer bias to be learnt; default twice the drift's correlation time, 0: the block's
+    rate alone), ``bias_turn_mean_s`` (the turn rate averaged over that time instead; 0, the
+    default: off), ``lp_residual_fraction`` and ``lp_rotation_error`` (unset: the σ of the
+    low-pass's residual from the motion; numbers put back the earlier constants), and the
+    tuning-free windows of
     docs/estimator.md (``rest_window_s``, ``adapt_s``, ...).
     """
 
