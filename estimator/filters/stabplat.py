@@ -101,9 +101,13 @@ class StabplatEstimator(Estimator):
     ``zero_rate`` (bool, rest updates), ``squared_rate`` (bool, pair-difference updates),
     ``initial_tilt_sigma_deg``, ``g_sensitivity_states`` (bool, G estimated instead of
     considered), ``pair_leak_states`` (bool, the leakage states D), ``lag_compensation``
-    (bool, undo the sensors' output filters), ``bias_turn_mean_s`` (the time over which the
-    turn rate that releases the accelerometer bias is averaged; 0, the default: each block's
-    own), and the tuning-free windows of
+    (bool, undo the sensors' output filters), ``bias_turn_window_s`` (the window whose net
+    angle, with the block's own turn rate, must reach ``bias_excitation_rate`` for the
+    accelerometer bias to be learnt; default twice the drift's correlation time, 0: the block's
+    rate alone), ``bias_turn_mean_s`` (the turn rate averaged over that time instead; 0, the
+    default: off), ``lp_residual_fraction`` and ``lp_rotation_error`` (unset: the σ of the
+    low-pass's residual from the motion; numbers put back the earlier constants), and the
+    tuning-free windows of
     docs/estimator.md (``rest_window_s``, ``adapt_s``, ...).
     """
 
@@ -129,8 +133,10 @@ class StabplatEstimator(Estimator):
         # what of the linear acceleration survives that low-pass, for the reported σ: this
         # fraction of the raw blocks' unexplained power, and the gyros' relative error
         # (scale, misalignment) times the angle turned over the time constant
-        self.lp_residual_fraction = float(params.pop("lp_residual_fraction", 0.006))
-        self.lp_rotation_error = float(params.pop("lp_rotation_error", 0.001))
+        frac = params.pop("lp_residual_fraction", None)
+        self.lp_residual_fraction = None if frac is None else float(frac)
+        rot = params.pop("lp_rotation_error", None)
+        self.lp_rotation_error = None if rot is None else float(rot)
         # how many time constants one low-passed direction counts for, as independent
         # measurements go (1: one per τ, which left the ship's gyro drift uncorrected for
         # too long: docs/estimator.md)
@@ -144,6 +150,13 @@ class StabplatEstimator(Estimator):
         # the time over which the turn rate that releases the accelerometer bias is averaged,
         # s (0: each block's own rate; docs/estimator.md, "Error growth over 15 minutes")
         self.bias_turn_mean_s = float(params.pop("bias_turn_mean_s", 0.0))
+        # the window over which the net angle turned must also reach bias_excitation_rate
+        # (None: twice the Gauss-Markov drift's correlation time, the time of that rate's
+        # argument, so that a roll period up to it turns by no net angle; 0: each block's own
+        # turn rate alone, the rule before the net angle; docs/estimator.md)
+        window = params.pop("bias_turn_window_s", None)
+        self.bias_turn_window_s = (2.0 * self.model.gyro_gm_tau_s if window is None
+                                   else float(window))
         # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
         if bool(params.pop("lag_compensation", True)):
             self._lead_gyro, self._lead_acc = sensor_leads(self.model, self.rate_hz)
@@ -204,6 +217,8 @@ class StabplatEstimator(Estimator):
         # (rows: the first and the second stage) of [f (3, ENU), vec(H) (2 NX), turn rate]
         self._lp: FloatArray | None = None
         self._raw_var = 0.0
+        self._raw_dvar = 0.0  # the power of the raw direction's rate of change, rad²/s²
+        self._zb_prev: FloatArray | None = None
         self._lp_innovation_var = 0.0
         self._lp_resid2 = 0.0
         self._t_elapsed = 0.0
@@ -219,6 +234,11 @@ class StabplatEstimator(Estimator):
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
         self._turn_mean = np.zeros(3)  # rad/s, the turn rate low-passed over bias_turn_mean_s
+        # the block attitudes (platform → ENU) of the last bias_turn_window_s, a ring
+        n_turn = max(int(math.ceil(self.bias_turn_window_s * self.filter_rate_hz)), 1) + 1
+        self._turn_ring = np.zeros((n_turn, 3, 3))
+        self._turn_t = np.full(n_turn, -math.inf)
+        self._turn_i = 0
         # per-sample noise variance of each pair term s_i = Δa_i / (2 L_i) and of the gyros
         self._two_lever = 2.0 * self.lever_arm_m
         self._pair_term_var = (math.sqrt(2.0) * m.acc_sigma(self.rate_hz) / self._two_lever) ** 2
@@ -310,12 +330,18 @@ class StabplatEstimator(Estimator):
         # the specific force, its Jacobian and the turn rate pass the same two stages at once
         now = np.concatenate((f_ref, hz_block.reshape(-1), (turn_rate,)))
         if self._lp is None:
-            self._lp = np.vstack((now, now))
-        else:
-            a = 1.0 - math.exp(-2.0 * window / tau)
-            lp = self._lp
-            lp[0] += a * (now - lp[0])
-            lp[1] += a * (lp[0] - lp[1])
+            # start from the alignment's level (the attitude was levelled on the mean
+            # specific force of the alignment second), not from this one block: in vibration
+            # a single block is tens of degrees off, and the low-pass would hold that offset
+            # for seconds while the filter follows it (vehicle: 0.6° → 4.4° in 4 s)
+            start = now.copy()
+            start[0:3] = (0.0, 0.0, self._g_ref)
+            start[-1] = 0.0
+            self._lp = np.vstack((start, start))
+        a = 1.0 - math.exp(-2.0 * window / tau)
+        lp = self._lp
+        lp[0] += a * (now - lp[0])
+        lp[1] += a * (lp[0] - lp[1])
         f_lp = self._lp[1, 0:3]
         hz = self._lp[1, 3 : 3 + 2 * NX].reshape(2, NX).copy()
         lp_turn = float(self._lp[1, -1])
@@ -337,8 +363,26 @@ class StabplatEstimator(Estimator):
         self._raw_var += wr * (min(max(raw_power, 0.0), 0.25) - self._raw_var)
         disturbance2 = max(m.acc_disturbance**2 + sustained,
                            self._lp_innovation_var * self.gravity**2)
-        resid2 = (self.lp_residual_fraction * self._raw_var
-                  + (self.lp_rotation_error * lp_turn * tau) ** 2)
+        # ... and how fast it changes (the block-to-block derivative's power, its white
+        # noise removed), which gives the motion's mean angular frequency (Rice's ω² =
+        # E[ż²] / E[z²]); the two stages of τ/2 pass (1 + (ω τ/2)²)⁻² of its power
+        noise_block = a_sample**2 / max(n_window, 1) / self.gravity**2
+        if self._zb_prev is not None and window > 0.0:
+            dz = (zb - self._zb_prev) / window
+            d_power = 0.5 * float(dz @ dz) - 2.0 * noise_block / window**2
+            self._raw_dvar += wr * (max(d_power, 0.0) - self._raw_dvar)
+        self._zb_prev = zb
+        if self.lp_residual_fraction is None:
+            w2 = self._raw_dvar / max(self._raw_var, 1e-18)
+            passed = self._raw_var / (1.0 + 0.25 * w2 * tau * tau) ** 2
+        else:
+            passed = self.lp_residual_fraction * self._raw_var
+        if self.lp_rotation_error is None:
+            # the gyros' relative error as the filter knows it: E|δM u|² for a random axis u
+            rel2 = float(np.trace(p[GYRO_SCALE, GYRO_SCALE])) / 3.0
+        else:
+            rel2 = self.lp_rotation_error**2
+        resid2 = passed + rel2 * (lp_turn * tau) ** 2
         sig2 = (noise2 + disturbance2) / self.gravity**2
         sig2, self._lp_innovation_var = gate_and_adapt(
             z, hz @ p @ hz.T, sig2, noise2, self.gravity, self._lp_innovation_var,
@@ -646,11 +690,38 @@ class StabplatEstimator(Estimator):
             a = min(blk.dt / self.bias_turn_mean_s, 1.0)
             self._turn_mean += a * (w_turn - self._turn_mean)
             w_turn = self._turn_mean
-        turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
+            turning = math.sqrt(float(w_turn.dot(w_turn)))
+        else:
+            turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
+            if self.bias_turn_window_s > 0.0:
+                turning = min(turning, self._net_turn_rate(blk.r_mid))
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update_jit(
             self.kf.x, self.kf.P, zz, hh, np.array(r_diag), consider)
         return x
+
+    def _net_turn_rate(self, r_mid: FloatArray) -> float:
+        """The net angle the platform has turned over the last ``bias_turn_window_s`` (the
+        angle of ``R_now R_thenᵀ``) over the window, rad/s (while it fills, the angle since
+        the first block over the whole window).
+
+        ``bias_excitation_rate`` compares how far ``R a`` moves over a correlation time
+        with how far the drift moves the tilt in it: what moves ``R a`` is the net rotation
+        over that time, not the rate. A rocking platform turns by no net angle over its
+        periods, while its mount's lever-arm accelerations, in phase with the rocking, look
+        like a bias (docs/estimator.md, "Error growth over 15 minutes")."""
+        i = self._turn_i
+        n = len(self._turn_t)
+        self._turn_ring[i] = r_mid
+        self._turn_t[i] = self._t_elapsed
+        self._turn_i = (i + 1) % n
+        j = self._turn_i  # the oldest entry
+        if not math.isfinite(float(self._turn_t[j])):  # not yet a window: the first block's
+            j = 0
+        span = self._t_elapsed - float(self._turn_t[j])
+        cos_angle = 0.5 * (float((r_mid * self._turn_ring[j]).sum()) - 1.0)
+        # over the whole window even while it fills: a net angle of rate × window is needed
+        return math.acos(min(max(cos_angle, -1.0), 1.0)) / max(span, self.bias_turn_window_s)
 
     def _inject(self, x: FloatArray, q_end: FloatArray, f_plat: FloatArray) -> None:
         """The error state into the nominal one, then reset to zero."""
