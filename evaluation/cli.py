@@ -259,10 +259,15 @@ def _recordings_markdown(results: list[Any], groups: dict[str, list[Any]],
 
 
 def _write_simulated(path: Path, text: str) -> None:
-    """Write the simulator's document, keeping the real-recordings section (and what follows
-    it) that ``--recordings --markdown`` put in the same file."""
+    """Write the simulator's section (the file's first top-level heading), keeping every other
+    top-level section of the file: the real-recordings one that ``--recordings --markdown``
+    writes, and hand-written ones (docs/accuracy.md's "Pointing on the simulator")."""
     old = path.read_text(encoding="utf-8").splitlines() if path.is_file() else []
-    tail = old[old.index(_REAL_HEADING):] if _REAL_HEADING in old else []
+    first = next((i for i, ln in enumerate(old) if ln.startswith("# ")), None)
+    rest = next(
+        (i for i in range(first + 1, len(old)) if old[i].startswith("# ")), None
+    ) if first is not None else None
+    tail = old[rest:] if rest is not None else []
     path.write_text(text.rstrip("\n") + ("\n\n" + "\n".join(tail) if tail else "") + "\n",
                     encoding="utf-8")
 
@@ -356,7 +361,9 @@ def _markdown(results: list[Any], args: argparse.Namespace) -> str:
     out = [
         "# Accuracy on the simulator",
         "",
-        "The whole file is produced by",
+        "This section is produced by (the file's other top-level sections are kept as they",
+        "are: \"Pointing on the simulator\", written from `stabplat bench pointing`, and",
+        "\"Accuracy on real recordings\", written by `stabplat eval --recordings`)",
         "",
         "    stabplat eval --all --seeds 1-5 --duration 900 --markdown \\",
         "        --output docs/accuracy.md --results runs.jsonl --resume",

@@ -124,3 +124,25 @@ def test_an_unwritable_output_is_refused_before_any_run(
     err = capsys.readouterr().err
     assert "a_file" in err and "stabplat eval: error:" in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def test_the_simulator_tables_keep_the_files_other_sections(tmp_path: Path) -> None:
+    # `eval --all --markdown --output` and `--report-only` rewrite only their own section:
+    # the hand-written pointing section and the real recordings' one stay as they were
+    from evaluation.cli import _write_simulated
+
+    doc = tmp_path / "accuracy.md"
+    doc.write_text(
+        "# Accuracy on the simulator\n\nold tables\n\n## static\n\nold\n\n"
+        "# Pointing on the simulator\n\nhand-written\n\n"
+        "# Accuracy on real recordings\n\nreal\n",
+        encoding="utf-8",
+    )
+    _write_simulated(doc, "# Accuracy on the simulator\n\nnew tables\n")
+    text = doc.read_text(encoding="utf-8")
+    assert text.startswith("# Accuracy on the simulator\n\nnew tables\n")
+    assert "old" not in text
+    assert "# Pointing on the simulator\n\nhand-written\n" in text
+    assert text.endswith("# Accuracy on real recordings\n\nreal\n")
+    _write_simulated(tmp_path / "new.md", "# Accuracy on the simulator\n\nx\n")
+    assert (tmp_path / "new.md").read_text(encoding="utf-8") == "# Accuracy on the simulator\n\nx\n"
