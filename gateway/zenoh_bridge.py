@@ -81,6 +81,10 @@ KEYS: dict[str, tuple[str, zenoh.CongestionControl]] = {
     "cmd/result": (JSON_ENCODING, zenoh.CongestionControl.BLOCK),
     "events": (JSON_ENCODING, zenoh.CongestionControl.BLOCK),
 }
+# Telemetry built and put only while a subscriber matches (Zenoh's matching status): with
+# nobody listening, the reader thread neither builds the model nor puts it. Events and command
+# results always go out (rare, and each one matters).
+MATCHED_KEYS = ("attitude", "imu", "drift", "servo", "health", "stats")
 
 
 def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
@@ -260,6 +264,11 @@ class ZenohBridge:
         )
         self.published: dict[str, int] = dict.fromkeys(KEYS, 0)
         self.put_errors: dict[str, int] = dict.fromkeys(KEYS, 0)
+        # Per key of MATCHED_KEYS: whether a subscriber matches (set by Zenoh's matching
+        # listener; False until the session is open), and how many messages that were due
+        # went unbuilt for want of one.
+        self.matched: dict[str, bool] = dict.fromkeys(MATCHED_KEYS, False)
+        self.unmatched: dict[str, int] = dict.fromkeys(MATCHED_KEYS, 0)
         self.queries = 0
         pub = publish()
         self._attitude_every = _Every(pub.attitude_hz)
@@ -382,6 +391,12 @@ class ZenohBridge:
             )
             self._publishers[key] = publisher
             self._declared.append(publisher)
+            if key in self.matched:
+                self._declared.append(
+                    publisher.declare_matching_listener(self._on_matching(key))
+                )
+                # after the listener: a subscriber that came in between is seen by one of them
+                self.matched[key] = bool(publisher.matching_status.matching)
         inbound = self.inbound
         for key, handle in (("cmd/setpoint", inbound.setpoint), ("cmd/mode", inbound.mode)):
             self._declared.append(
@@ -392,6 +407,14 @@ class ZenohBridge:
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
         if self._watch is not None:  # tls mode: who connects (gateway.security)
             self._declared.append(self._watch(session))
+
+    def _on_matching(self, key: str) -> Callable[[zenoh.MatchingStatus], None]:
+        """The matching listener's callback for ``key`` (on a Zenoh thread)."""
+
+        def callback(status: zenoh.MatchingStatus) -> None:
+            self.matched[key] = bool(status.matching)
+
+        return callback
 
     # --- publishing ---------------------------------------------------------------------------
 
@@ -414,18 +437,31 @@ class ZenohBridge:
         on board time, here on the reader thread: a model and its JSON cost less than waking
         another thread, which on a loaded machine can preempt the reader while it holds the
         interpreter lock. Servo is paced on fresh samples only while no estimate comes
-        (estimator starting or failing)."""
+        (estimator starting or failing). A key no subscriber matches is paced all the same
+        but neither built nor put (counted in ``unmatched``); REST builds its views from the
+        newest batch when asked."""
         t_board = float(batch.t_board_s[-1]) if len(batch.t_board_s) else 0.0
+        matched = self.matched
         if batch.estimate is not None:  # an estimated block: its samples went out already
             self._estimated_mono = batch.arrival_mono
-            self._put_views(
-                batch,
-                attitude=self._attitude_every.due_rows(batch.estimate.t),
-                drift=self._drift_every.due(t_board),
-                servo=self._servo_every.due(t_board),
-            )
+            attitude = self._attitude_every.due_rows(batch.estimate.t)
+            drift = self._drift_every.due(t_board)
+            servo = self._servo_every.due(t_board)
+            if not matched["attitude"] and attitude:
+                self.unmatched["attitude"] += len(attitude)
+                attitude = []
+            if drift and not matched["drift"]:
+                self.unmatched["drift"] += 1
+                drift = False
+            if servo and not matched["servo"]:
+                self.unmatched["servo"] += 1
+                servo = False
+            if attitude or drift or servo:
+                self._put_views(batch, attitude=attitude, drift=drift, servo=servo)
             return
-        if self._publish().imu:
+        if not matched["imu"]:
+            self.unmatched["imu"] += 1
+        elif self._publish().imu:
             try:
                 self._put_imu(batch)
             except Exception:  # a bug here must not cost the pipeline its batch
@@ -434,7 +470,10 @@ class ZenohBridge:
                     log.exception("encoding an imu message failed")
         stale = batch.arrival_mono - self._estimated_mono > ESTIMATES_STALE_S
         if stale and self._servo_every.due(t_board):
-            self._put_views(batch, attitude=[], drift=False, servo=True)
+            if matched["servo"]:
+                self._put_views(batch, attitude=[], drift=False, servo=True)
+            else:
+                self.unmatched["servo"] += 1
 
     def _put_views(self, batch: Batch, *, attitude: list[int], drift: bool, servo: bool) -> None:
         """Put the attitude of each row in ``attitude``, and servo and drift if due."""
@@ -481,8 +520,11 @@ class ZenohBridge:
         # Health and stats go out even when no telemetry arrives (that is when they matter).
         while not self._stop.wait(1.0 / self._publish().health_hz):
             try:
-                self._put_model("health", self.views.health())
-                self._put_model("stats", self.views.stats())
+                for key, view in (("health", self.views.health), ("stats", self.views.stats)):
+                    if self.matched[key]:
+                        self._put_model(key, view())
+                    else:
+                        self.unmatched[key] += 1
             except Exception:
                 log.exception("publishing health failed")
 
@@ -529,6 +571,8 @@ class ZenohBridge:
             f"zenoh/{key}": {"published": self.published[key], "errors": self.put_errors[key]}
             for key in KEYS
         }
+        for key, count in self.unmatched.items():
+            out[f"zenoh/{key}"]["unmatched"] = count
         out["zenoh/queue"] = self.listener.counters()
         out["zenoh/inbound"] = {
             "commands": self.inbound.received,

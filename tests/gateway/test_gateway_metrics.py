@@ -86,10 +86,11 @@ def test_metrics_parse_and_counters_move(tmp_path: Path) -> None:
         later = wait_for(moved, timeout=10)
         acked = "stabplat_commands_total"
         assert value(later, acked, outcome="acked") > value(first, acked, outcome="acked")
+        # nobody subscribes here: the attitude that was due is counted, not built
         zenoh = ("stabplat_publisher_items_total", {"publisher": "zenoh/attitude"})
         name, labels = zenoh
-        assert value(later, name, outcome="published", **labels) > value(
-            first, name, outcome="published", **labels
+        assert value(later, name, outcome="unmatched", **labels) > value(
+            first, name, outcome="unmatched", **labels
         )
         assert value(later, "stabplat_live_clients") == 0
         assert (

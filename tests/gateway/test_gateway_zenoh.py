@@ -157,9 +157,51 @@ def test_a_failing_imu_encoder_costs_the_pipeline_nothing(
         raise RuntimeError("encoder bug")
 
     monkeypatch.setattr(bridge, "encode_imu", broken)
-    before = gateway.pipeline.counters.estimates
-    wait_for(lambda: gateway.zenoh.put_errors["imu"] >= 5, timeout=10.0)
-    wait_for(lambda: gateway.pipeline.counters.estimates >= before + 5, timeout=10.0)
-    assert gateway.pipeline.counters.estimator_errors == 0
-    published = gateway.zenoh.published["attitude"]
-    wait_for(lambda: gateway.zenoh.published["attitude"] > published, timeout=10.0)
+    endpoint = gateway.settings.zenoh.listen[0]
+    with (
+        client(endpoint) as session,  # imu and attitude are built only for a subscriber
+        session.declare_subscriber("stabplat/bench1/imu", zenoh.handlers.RingChannel(4)),
+        session.declare_subscriber("stabplat/bench1/attitude", zenoh.handlers.RingChannel(4)),
+    ):
+        wait_for(lambda: gateway.zenoh.matched["imu"] and gateway.zenoh.matched["attitude"])
+        before = gateway.pipeline.counters.estimates
+        wait_for(lambda: gateway.zenoh.put_errors["imu"] >= 5, timeout=10.0)
+        wait_for(lambda: gateway.pipeline.counters.estimates >= before + 5, timeout=10.0)
+        assert gateway.pipeline.counters.estimator_errors == 0
+        published = gateway.zenoh.published["attitude"]
+        wait_for(lambda: gateway.zenoh.published["attitude"] > published, timeout=10.0)
+
+
+def test_telemetry_is_built_and_put_only_while_a_subscriber_matches(gateway: Gateway) -> None:
+    """With nobody subscribed, attitude, imu and servo are paced but neither built nor put
+    (counted as unmatched); a subscriber gets them, and once it leaves they stop again. REST's
+    /state still holds the newest attitude, built on request."""
+    bridge = gateway.zenoh
+    keys = ("attitude", "imu", "servo")
+    wait_for(lambda: all(bridge.unmatched[k] > 0 for k in keys), timeout=10.0)
+    assert not any(bridge.matched[k] for k in keys)
+    published = {k: bridge.published[k] for k in keys}
+    time.sleep(0.3)
+    assert {k: bridge.published[k] for k in keys} == published  # nothing put meanwhile
+    assert json.loads(gateway.state_json())["attitude"] is not None
+    endpoint = gateway.settings.zenoh.listen[0]
+    with client(endpoint) as session:
+        subscribers = [
+            session.declare_subscriber(f"stabplat/bench1/{k}", zenoh.handlers.RingChannel(4))
+            for k in keys
+        ]
+        wait_for(lambda: all(bridge.matched[k] for k in keys), timeout=10.0)
+        for key, subscriber in zip(keys, subscribers, strict=True):
+            sample = wait_for(subscriber.try_recv, timeout=10.0)
+            assert str(sample.key_expr) == f"stabplat/bench1/{key}"
+        assert all(bridge.published[k] > published[k] for k in keys)
+        for subscriber in subscribers:
+            subscriber.undeclare()
+        wait_for(lambda: not any(bridge.matched[k] for k in keys), timeout=10.0)
+    time.sleep(0.1)  # a put under way when the status changed
+    unmatched = {k: bridge.unmatched[k] for k in keys}
+    published = {k: bridge.published[k] for k in keys}
+    wait_for(lambda: all(bridge.unmatched[k] > unmatched[k] for k in keys), timeout=10.0)
+    assert {k: bridge.published[k] for k in keys} == published
+    counters = gateway.stats().publishers["zenoh/attitude"]
+    assert counters["unmatched"] >= unmatched["attitude"] and counters["published"] > 0
