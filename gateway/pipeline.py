@@ -386,7 +386,10 @@ class Pipeline:
         self._on_param = on_param
         self._on_connect = on_connect
         self._on_status = on_status
-        self.listeners: list[Listener] = []
+        self.listeners: list[Listener] = []  # every listener, in the order added
+        # who gets what: every batch, or only the estimated blocks (no call per 2 ms frame)
+        self._frame_listeners: list[Listener] = []
+        self._block_listeners: list[Listener] = []
         self.raw_listeners: list[RawListener] = []
         self.counters = PipelineCounters()
         self.clock = TickClock()
@@ -413,8 +416,14 @@ class Pipeline:
 
     # --- wiring -----------------------------------------------------------------------------
 
-    def add_listener(self, listener: Listener) -> None:
+    def add_listener(self, listener: Listener, *, blocks_only: bool = False) -> None:
+        """``listener.submit(batch)`` gets every batch: the fresh samples of each read and
+        each estimated block; with ``blocks_only``, only the estimated blocks (a consumer of
+        estimates costs the reader no call for each of the 500 reads a second)."""
         self.listeners.append(listener)
+        if not blocks_only:
+            self._frame_listeners.append(listener)
+        self._block_listeners.append(listener)
 
     def set_handlers(
         self,
@@ -532,6 +541,8 @@ class Pipeline:
         log.warning("board restarted (%s): board time starts over, estimator restarted", why)
 
     def _apply_pending_config(self) -> None:
+        if self._pending_config is None:  # nearly always: no lock taken for each read
+            return
         with self._config_lock:
             pending, self._pending_config = self._pending_config, None
         if pending is not None:
@@ -621,7 +632,7 @@ class Pipeline:
         self.counters.batches += 1
         self.latest = batch
         self.last_frame_mono = arrival
-        for listener in self.listeners:
+        for listener in self._frame_listeners:
             listener.submit(batch)
         self._block.append(batch)
         self._block_samples += len(samples)
@@ -666,7 +677,7 @@ class Pipeline:
         )
         self.counters.estimates += 1
         self.latest_estimated = block
-        for listener in self.listeners:
+        for listener in self._block_listeners:
             listener.submit(block)
 
     # --- views ------------------------------------------------------------------------------

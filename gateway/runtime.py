@@ -92,7 +92,7 @@ class Startup:
         try:
             self._fill_kernel_cache()
             gateway = self._factory(self.settings)
-            gateway.pipeline.add_listener(_FirstAttitude(self.launched_mono))
+            gateway.pipeline.add_listener(_FirstAttitude(self.launched_mono), blocks_only=True)
             gateway.__enter__()
         except BaseException as exc:  # reported through /health and the log, never raised
             self.error = exc
@@ -333,7 +333,7 @@ def wire(gateway: Gateway, *, zenoh: bool = True) -> None:
     views and an adapter over its command port)."""
     pipeline = gateway.pipeline
     pipeline.set_handlers(on_connect=gateway.on_connect, on_status=gateway.on_status)
-    pipeline.add_listener(gateway.feedback_listener)
+    pipeline.add_listener(gateway.feedback_listener, blocks_only=True)  # estimates only
     if not zenoh:
         return
     from gateway import security

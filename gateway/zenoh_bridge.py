@@ -440,10 +440,10 @@ class ZenohBridge:
         (estimator starting or failing). A key no subscriber matches is paced all the same
         but neither built nor put (counted in ``unmatched``); REST builds its views from the
         newest batch when asked."""
-        t_board = float(batch.t_board_s[-1]) if len(batch.t_board_s) else 0.0
         matched = self.matched
         if batch.estimate is not None:  # an estimated block: its samples went out already
             self._estimated_mono = batch.arrival_mono
+            t_board = _last_time(batch)
             attitude = self._attitude_every.due_rows(batch.estimate.t)
             drift = self._drift_every.due(t_board)
             servo = self._servo_every.due(t_board)
@@ -469,7 +469,7 @@ class ZenohBridge:
                 if self.put_errors["imu"] <= 3:
                     log.exception("encoding an imu message failed")
         stale = batch.arrival_mono - self._estimated_mono > ESTIMATES_STALE_S
-        if stale and self._servo_every.due(t_board):
+        if stale and self._servo_every.due(_last_time(batch)):
             if matched["servo"]:
                 self._put_views(batch, attitude=[], drift=False, servo=True)
             else:
@@ -597,3 +597,8 @@ def _payload_to(handle: Callable[[bytes], None]) -> Callable[[zenoh.Sample], Non
 def _first_line(exc: BaseException) -> str:
     """A Zenoh error's message without the Rust source location it ends with."""
     return str(exc).split(" at /", 1)[0].strip() or type(exc).__name__
+
+
+def _last_time(batch: Batch) -> float:
+    """Board time of a batch's newest sample, s (0.0 for an empty batch)."""
+    return float(batch.t_board_s[-1]) if len(batch.t_board_s) else 0.0
