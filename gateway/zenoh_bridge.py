@@ -136,12 +136,24 @@ class _Every:
         """The rows of a block (times ``t`` (M,), increasing) that are due: one per period of
         ``t``, the newest row before the next one is due, so a 10 ms block gives its last row
         and a block that holds 100 ms of samples (a late read) gives ten, not one."""
-        if len(t) == 0:
+        n = len(t)
+        if n == 0:
             return []
         period = 1.0 / self.hz
-        if float(t[-1]) < self._next - 2.0 * period:  # the clock went back
-            self._next = float(t[0])
+        first, newest = float(t[0]), float(t[-1])
+        if newest < self._next - 2.0 * period:  # the clock went back
+            self._next = first
         slack = 0.2 * period
+        if newest < self._next - slack:  # nothing due
+            return []
+        # The usual block (no longer than a period, due from its first row): its last row,
+        # what the search below finds, without the two searches (100 blocks a second).
+        following = self._next + period
+        if following <= first:
+            following = first + period
+        if first >= self._next - slack and newest < following - slack:
+            self._next = following
+            return [n - 1]
         rows: list[int] = []
         i = int(np.searchsorted(t, self._next - slack))
         while i < len(t):

@@ -129,6 +129,44 @@ def test_pacing_follows_board_time_and_survives_a_reboot() -> None:
     assert rows.due_rows(np.arange(1, 51) / 5000.0)[-1:] == [49]  # a reboot: at once
 
 
+def _due_rows_searched(every: _Every, t: np.ndarray) -> list[int]:  # type: ignore[type-arg]
+    """``_Every.due_rows`` by its searches alone (the usual block has a shortcut)."""
+    period = 1.0 / every.hz
+    if float(t[-1]) < every._next - 2.0 * period:
+        every._next = float(t[0])
+    slack = 0.2 * period
+    rows: list[int] = []
+    i = int(np.searchsorted(t, every._next - slack))
+    while i < len(t):
+        now = float(t[i])
+        every._next += period
+        if every._next <= now:
+            every._next = now + period
+        last = int(np.searchsorted(t, every._next - slack)) - 1
+        rows.append(last)
+        i = last + 1
+    return rows
+
+
+def test_pacing_of_block_rows_takes_its_shortcut_only_where_the_search_agrees() -> None:
+    """Blocks of random length, jitter, gaps and reboots: the rows and the pacing state are
+    those of the plain search after every block."""
+    rng = np.random.default_rng(7)
+    fast, searched = _Every(100.0), _Every(100.0)
+    t_last = 0.0
+    for _ in range(3000):
+        kind = rng.random()
+        if kind < 0.01:
+            t_last = 0.0  # the board rebooted
+        elif kind < 0.03:
+            t_last += rng.uniform(0.02, 0.5)  # a gap
+        n = int(rng.choice([1, 2, 10, 50, 50, 50, 51, 100, 250, 500]))
+        t = t_last + np.cumsum(rng.uniform(0.5, 1.5, n) / 5000.0)
+        t_last = float(t[-1])
+        assert fast.due_rows(t) == _due_rows_searched(searched, t)
+        assert fast._next == searched._next
+
+
 class _BusyGateway:
     def __init__(self, busy: bool) -> None:
         self.busy, self.calls = busy, 0
