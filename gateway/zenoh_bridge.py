@@ -404,11 +404,10 @@ class ZenohBridge:
             self._publishers[key] = publisher
             self._declared.append(publisher)
             if key in self.matched:
-                self._declared.append(
-                    publisher.declare_matching_listener(self._on_matching(key))
-                )
+                self._declared.append(publisher.declare_matching_listener(self._on_matching(key)))
                 # after the listener: a subscriber that came in between is seen by one of them
-                self.matched[key] = bool(publisher.matching_status.matching)
+                status: Any = publisher.matching_status  # a MatchingStatus (the stub: bool)
+                self.matched[key] = bool(status.matching)
         inbound = self.inbound
         for key, handle in (("cmd/setpoint", inbound.setpoint), ("cmd/mode", inbound.mode)):
             self._declared.append(
