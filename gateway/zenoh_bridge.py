@@ -81,6 +81,10 @@ KEYS: dict[str, tuple[str, zenoh.CongestionControl]] = {
     "cmd/result": (JSON_ENCODING, zenoh.CongestionControl.BLOCK),
     "events": (JSON_ENCODING, zenoh.CongestionControl.BLOCK),
 }
+# Telemetry built and put only while a subscriber matches (Zenoh's matching status): with
+# nobody listening, the reader thread neither builds the model nor puts it. Events and command
+# results always go out (rare, and each one matters).
+MATCHED_KEYS = ("attitude", "imu", "drift", "servo", "health", "stats")
 
 
 def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
@@ -132,12 +136,24 @@ class _Every:
         """The rows of a block (times ``t`` (M,), increasing) that are due: one per period of
         ``t``, the newest row before the next one is due, so a 10 ms block gives its last row
         and a block that holds 100 ms of samples (a late read) gives ten, not one."""
-        if len(t) == 0:
+        n = len(t)
+        if n == 0:
             return []
         period = 1.0 / self.hz
-        if float(t[-1]) < self._next - 2.0 * period:  # the clock went back
-            self._next = float(t[0])
+        first, newest = float(t[0]), float(t[-1])
+        if newest < self._next - 2.0 * period:  # the clock went back
+            self._next = first
         slack = 0.2 * period
+        if newest < self._next - slack:  # nothing due
+            return []
+        # The usual block (no longer than a period, due from its first row): its last row,
+        # what the search below finds, without the two searches (100 blocks a second).
+        following = self._next + period
+        if following <= first:
+            following = first + period
+        if first >= self._next - slack and newest < following - slack:
+            self._next = following
+            return [n - 1]
         rows: list[int] = []
         i = int(np.searchsorted(t, self._next - slack))
         while i < len(t):
@@ -260,6 +276,11 @@ class ZenohBridge:
         )
         self.published: dict[str, int] = dict.fromkeys(KEYS, 0)
         self.put_errors: dict[str, int] = dict.fromkeys(KEYS, 0)
+        # Per key of MATCHED_KEYS: whether a subscriber matches (set by Zenoh's matching
+        # listener; False until the session is open), and how many messages that were due
+        # went unbuilt for want of one.
+        self.matched: dict[str, bool] = dict.fromkeys(MATCHED_KEYS, False)
+        self.unmatched: dict[str, int] = dict.fromkeys(MATCHED_KEYS, 0)
         self.queries = 0
         pub = publish()
         self._attitude_every = _Every(pub.attitude_hz)
@@ -382,6 +403,11 @@ class ZenohBridge:
             )
             self._publishers[key] = publisher
             self._declared.append(publisher)
+            if key in self.matched:
+                self._declared.append(publisher.declare_matching_listener(self._on_matching(key)))
+                # after the listener: a subscriber that came in between is seen by one of them
+                status: Any = publisher.matching_status  # a MatchingStatus (the stub: bool)
+                self.matched[key] = bool(status.matching)
         inbound = self.inbound
         for key, handle in (("cmd/setpoint", inbound.setpoint), ("cmd/mode", inbound.mode)):
             self._declared.append(
@@ -392,6 +418,14 @@ class ZenohBridge:
         self._declared.append(session.liveliness().declare_token(f"{self.prefix}/alive"))
         if self._watch is not None:  # tls mode: who connects (gateway.security)
             self._declared.append(self._watch(session))
+
+    def _on_matching(self, key: str) -> Callable[[zenoh.MatchingStatus], None]:
+        """The matching listener's callback for ``key`` (on a Zenoh thread)."""
+
+        def callback(status: zenoh.MatchingStatus) -> None:
+            self.matched[key] = bool(status.matching)
+
+        return callback
 
     # --- publishing ---------------------------------------------------------------------------
 
@@ -414,18 +448,31 @@ class ZenohBridge:
         on board time, here on the reader thread: a model and its JSON cost less than waking
         another thread, which on a loaded machine can preempt the reader while it holds the
         interpreter lock. Servo is paced on fresh samples only while no estimate comes
-        (estimator starting or failing)."""
-        t_board = float(batch.t_board_s[-1]) if len(batch.t_board_s) else 0.0
+        (estimator starting or failing). A key no subscriber matches is paced all the same
+        but neither built nor put (counted in ``unmatched``); REST builds its views from the
+        newest batch when asked."""
+        matched = self.matched
         if batch.estimate is not None:  # an estimated block: its samples went out already
             self._estimated_mono = batch.arrival_mono
-            self._put_views(
-                batch,
-                attitude=self._attitude_every.due_rows(batch.estimate.t),
-                drift=self._drift_every.due(t_board),
-                servo=self._servo_every.due(t_board),
-            )
+            t_board = _last_time(batch)
+            attitude = self._attitude_every.due_rows(batch.estimate.t)
+            drift = self._drift_every.due(t_board)
+            servo = self._servo_every.due(t_board)
+            if not matched["attitude"] and attitude:
+                self.unmatched["attitude"] += len(attitude)
+                attitude = []
+            if drift and not matched["drift"]:
+                self.unmatched["drift"] += 1
+                drift = False
+            if servo and not matched["servo"]:
+                self.unmatched["servo"] += 1
+                servo = False
+            if attitude or drift or servo:
+                self._put_views(batch, attitude=attitude, drift=drift, servo=servo)
             return
-        if self._publish().imu:
+        if not matched["imu"]:
+            self.unmatched["imu"] += 1
+        elif self._publish().imu:
             try:
                 self._put_imu(batch)
             except Exception:  # a bug here must not cost the pipeline its batch
@@ -433,8 +480,11 @@ class ZenohBridge:
                 if self.put_errors["imu"] <= 3:
                     log.exception("encoding an imu message failed")
         stale = batch.arrival_mono - self._estimated_mono > ESTIMATES_STALE_S
-        if stale and self._servo_every.due(t_board):
-            self._put_views(batch, attitude=[], drift=False, servo=True)
+        if stale and self._servo_every.due(_last_time(batch)):
+            if matched["servo"]:
+                self._put_views(batch, attitude=[], drift=False, servo=True)
+            else:
+                self.unmatched["servo"] += 1
 
     def _put_views(self, batch: Batch, *, attitude: list[int], drift: bool, servo: bool) -> None:
         """Put the attitude of each row in ``attitude``, and servo and drift if due."""
@@ -481,8 +531,11 @@ class ZenohBridge:
         # Health and stats go out even when no telemetry arrives (that is when they matter).
         while not self._stop.wait(1.0 / self._publish().health_hz):
             try:
-                self._put_model("health", self.views.health())
-                self._put_model("stats", self.views.stats())
+                for key, view in (("health", self.views.health), ("stats", self.views.stats)):
+                    if self.matched[key]:
+                        self._put_model(key, view())
+                    else:
+                        self.unmatched[key] += 1
             except Exception:
                 log.exception("publishing health failed")
 
@@ -529,6 +582,8 @@ class ZenohBridge:
             f"zenoh/{key}": {"published": self.published[key], "errors": self.put_errors[key]}
             for key in KEYS
         }
+        for key, count in self.unmatched.items():
+            out[f"zenoh/{key}"]["unmatched"] = count
         out["zenoh/queue"] = self.listener.counters()
         out["zenoh/inbound"] = {
             "commands": self.inbound.received,
@@ -553,3 +608,8 @@ def _payload_to(handle: Callable[[bytes], None]) -> Callable[[zenoh.Sample], Non
 def _first_line(exc: BaseException) -> str:
     """A Zenoh error's message without the Rust source location it ends with."""
     return str(exc).split(" at /", 1)[0].strip() or type(exc).__name__
+
+
+def _last_time(batch: Batch) -> float:
+    """Board time of a batch's newest sample, s (0.0 for an empty batch)."""
+    return float(batch.t_board_s[-1]) if len(batch.t_board_s) else 0.0
