@@ -32,6 +32,7 @@ encoders, three motors, status).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -70,11 +71,15 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
+# as the estimator's and the simulator's kernels: cached, and no C-callable wrapper (nothing
+# calls these from C; it would be compiled with every kernel on a first start)
+_JIT: dict[str, Any] = {"cache": True, "no_cfunc_wrapper": True}
+
 _WORDS = SAMPLE_DTYPE.itemsize // 2
 assert SAMPLE_DTYPE.itemsize == 36 and _WORDS == 18  # the layout the kernels write
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _unpack_words(
     buf: NDArray[np.uint8], frames: int, batch: int, offset: int, stride: int,
     words: NDArray[np.uint16], batch_mask: int,
@@ -135,7 +140,7 @@ _MAX_MODE_BITS = int(max(BoardMode)) << 4
 assert SYNC == b"\xa5\x5a" and STATUS_MODE_MASK == 0x70
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _good_run(buf: NDArray[np.uint8], start: int, length: int, seq: int) -> int:
     """Frames from ``start`` on, back to back, that a ``protocol.framing.RunChecker``
     counts (each check it lists, in one loop)."""
@@ -201,7 +206,7 @@ def unpack_telemetry(
     return out
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def unwrap_ticks(
     ticks: NDArray[np.uint32], prev: int, base: int, out: NDArray[np.int64]
 ) -> tuple[int, int, bool]:
@@ -222,7 +227,7 @@ def unwrap_ticks(
     return prev, base, backwards
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _calibrate(
     words: NDArray[np.uint16], g_scale: FloatArray, g_bias: FloatArray, g_mt: FloatArray,
     a_scale: FloatArray, a_bias: FloatArray, a_mt: FloatArray, e_offset: FloatArray,
@@ -306,9 +311,18 @@ def warm_up() -> None:
     """Compile both kernels (or load them from numba's cache) with the argument types of the
     live path, so that the first frames are not held up behind the compiler (about a second
     on a fresh install, during which the board's first acks would time out)."""
-    frames = [encode_frame(Telemetry(make_samples(1)), seq) for seq in range(3)]
+    # Two samples a frame: the live path unwraps the read-only tick field of the samples
+    # read, a strided view (layout 'A'), or a contiguous one ('C') when a read holds one
+    # sample. numba compiles one specialization per layout, so the warm-up calls both (with a
+    # one-sample frame alone it compiled only 'C', and the gateway its first frames' 'A').
+    samples = make_samples(2)
+    samples["ticks"] = (0, 200)
+    frames = [encode_frame(Telemetry(samples), seq) for seq in range(3)]
     decoder = host_decoder()
     message = decoder.feed(b"".join(frames))[-1]  # the last two in one telemetry_run
     assert isinstance(message, Telemetry)
     FrameCalibrator(Calibration.nominal())(message.samples)
-    unwrap_ticks(message.samples["ticks"], 0, 0, np.empty(1, dtype=np.int64))
+    ticks = message.samples["ticks"]
+    out = np.empty(2, dtype=np.int64)
+    unwrap_ticks(ticks, 0, 0, out)  # a read of several samples: a strided view ('A')
+    unwrap_ticks(ticks[:1], 0, 0, out)  # a read of one (a batch-1 board): contiguous ('C')

@@ -12,8 +12,10 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
+from gateway_helpers import make_settings
 
 from gateway import kernel_cache
 from gateway.settings import GatewaySettings
@@ -176,3 +178,63 @@ def test_the_cheap_check_calls_an_empty_cache_cold(
     monkeypatch.setattr(kernel_cache, "_child_command", command)
     kernel_cache.start_early(GatewaySettings(), lambda: (0.05, 0.05, 0.05))
     assert kernel_cache._early == {} and spawned == []  # warm: no thread, no child
+
+
+class _Compiles:
+    """numba's ``numba:compile`` events (a compile, never a load from the cache) of the
+    kernels of our packages, by ``module.function``."""
+
+    def __init__(self) -> None:
+        from numba.core import event
+
+        class Listener(event.Listener):
+            def on_start(inner, ev: Any) -> None:  # noqa: N805
+                func = getattr(ev.data["dispatcher"], "py_func", None)
+                module = getattr(func, "__module__", "") or ""
+                if module.split(".")[0] in ("estimator", "simulator", "gateway", "protocol"):
+                    self.names.append(f"{module}.{func.__qualname__}")  # type: ignore[union-attr]
+
+            def on_end(inner, ev: Any) -> None:  # noqa: N805
+                pass
+
+        self.names: list[str] = []
+        self.listener = Listener()
+
+
+class _FirstEstimate:
+    name = "first-estimate"
+
+    def __init__(self) -> None:
+        self.seen = threading.Event()
+
+    def submit(self, batch: Any) -> None:
+        if batch.estimate is not None:
+            self.seen.set()
+
+
+def test_the_groups_warm_ups_compile_every_kernel_the_gateway_runs(tmp_path: Path) -> None:
+    # What the children of a first start compile must be all the gateway calls, signature
+    # for signature (layout, read-only, int or float): whatever is left compiles in the
+    # gateway's own process on its first frames, holding the GIL (a one-sample frame's tick
+    # layout did, 0.3 s on the critical path of every first start)
+    from numba.core import event
+
+    from gateway.run_cli import _lever_arm
+    from gateway.runtime import build_gateway
+
+    settings = make_settings(tmp_path)
+    job = kernel_cache._job(settings, _lever_arm(settings))
+    for group in kernel_cache.GROUPS:  # compiled here, or loaded from a warm cache
+        kernel_cache.fill_group(group, job)
+    compiles = _Compiles()
+    first = _FirstEstimate()
+    with event.install_listener("numba:compile", compiles.listener):
+        gateway = build_gateway(settings)
+        gateway.pipeline.add_listener(first)
+        gateway.__enter__()
+        try:
+            assert first.seen.wait(30.0), "no estimate within 30 s"
+            time.sleep(0.5)  # a few more reads: one frame, several frames joined
+        finally:
+            gateway.__exit__(None, None, None)
+    assert compiles.names == []
