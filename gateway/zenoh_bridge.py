@@ -106,6 +106,11 @@ def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
             config.insert_json5("connect/timeout_ms", "-1")
     if "multicast_scouting" in explicit:
         config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
+    unscouted = settings.mode != "client" and not settings.multicast_scouting
+    if settings.config_file is None and unscouted:
+        # zenoh.open waits scouting/delay (500 ms) for multicast-scouted peers; with multicast
+        # off none can come, and that half second was a fifth of a warm start
+        config.insert_json5("scouting/delay", "0")
     return config
 
 

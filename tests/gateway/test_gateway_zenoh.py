@@ -163,3 +163,16 @@ def test_a_failing_imu_encoder_costs_the_pipeline_nothing(
     assert gateway.pipeline.counters.estimator_errors == 0
     published = gateway.zenoh.published["attitude"]
     wait_for(lambda: gateway.zenoh.published["attitude"] > published, timeout=10.0)
+
+
+def test_the_session_opens_without_waiting_for_peers_it_cannot_scout() -> None:
+    # zenoh.open waits scouting/delay (500 ms by default) for multicast-scouted peers: with
+    # multicast off (the default) none can come, and the wait was a fifth of a warm start
+    from gateway.settings import ZenohSettings
+    from gateway.zenoh_bridge import zenoh_config
+
+    assert zenoh_config(ZenohSettings()).get_json("scouting/delay") == "0"
+    assert zenoh_config(ZenohSettings(multicast_scouting=True)).get_json("scouting/delay") in (
+        "null",
+        "500",
+    )
