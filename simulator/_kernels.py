@@ -131,7 +131,7 @@ _TWO_PI = 2.0 * math.pi
 _JIT: dict[str, Any] = {"cache": True, "no_cfunc_wrapper": True}
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def quat_multiply(
     aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float, bz: float
 ) -> tuple[float, float, float, float]:
@@ -144,7 +144,7 @@ def quat_multiply(
     )
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def quat_rotate(
     qw: float, qx: float, qy: float, qz: float, vx: float, vy: float, vz: float
 ) -> tuple[float, float, float]:
@@ -160,7 +160,7 @@ def quat_rotate(
     )
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def quat_from_euler(roll: float, pitch: float, azimuth: float) -> tuple[float, float, float, float]:
     """Quaternion of R = Rx(roll) Ry(pitch) Rz(azimuth) (gimbal order)."""
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
@@ -172,7 +172,7 @@ def quat_from_euler(roll: float, pitch: float, azimuth: float) -> tuple[float, f
     return (w * ca - z * sa, x * ca + y * sa, y * ca - x * sa, z * ca + w * sa)
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def euler_from_quat(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
     """(roll, pitch, azimuth) of R = Rx Ry Rz from a unit quaternion; pitch in [-pi/2, pi/2]."""
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
@@ -184,13 +184,13 @@ def euler_from_quat(qw: float, qx: float, qy: float, qz: float) -> tuple[float, 
     return (math.atan2(-r12, r22), math.asin(s), math.atan2(-r01, r00))
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _wrap(a: float) -> float:
     """Angle into [-pi, pi)."""
     return a - _TWO_PI * math.floor((a + math.pi) / _TWO_PI)
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _friction_step(
     v: float, tau: float, inertia: float, viscous: float, coulomb: float, dt: float
 ) -> float:
@@ -203,7 +203,7 @@ def _friction_step(
     return v_pred - math.copysign(impulse, v_pred)
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _resolve(
     ex: float, ey: float, ez: float, pitch: float, azimuth: float
 ) -> tuple[float, float, float]:
