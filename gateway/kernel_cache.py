@@ -262,6 +262,7 @@ def _run_children(
     """Run one child per cold group, ``parallel`` at a time, until all ended or ``stopped``."""
     waiting = list(cold)
     running = 0
+    prepared = False
     ended: queue.Queue[tuple[str, subprocess.Popen[bytes], bytes | None]] = queue.Queue()
     while (waiting and not stopped.is_set()) or running:
         while waiting and running < parallel and not stopped.is_set():
@@ -281,6 +282,9 @@ def _run_children(
         if meanwhile is not None:
             meanwhile()
             meanwhile = None
+        if not prepared:  # once, with the first children compiling
+            prepared = True
+            _prepare_numba()
         left_s = timeout_s - (time.monotonic() - started)
         try:
             group, child, err = ended.get(timeout=max(1.0, left_s))
@@ -294,6 +298,22 @@ def _run_children(
         if child.returncode != 0:
             text = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["?"]
             log.warning("compiling the %s kernels failed (%s); continuing", group, text[0])
+
+
+def _prepare_numba() -> None:
+    """Set up numba's typing and target contexts in this process now, as the gateway's first
+    kernel (loaded from the cache) would after the children: 0.4-0.5 s of imports and
+    registries (scipy's BLAS among them) off the end of a cold start, done while they
+    compile."""
+    try:
+        from numba.core.compiler_lock import global_compiler_lock
+        from numba.core.registry import cpu_target
+
+        with global_compiler_lock:  # as numba's own dispatch does
+            cpu_target.typing_context.refresh()
+            cpu_target.target_context.refresh()
+    except Exception:  # only an optimisation: the first kernel does it then
+        log.debug("setting up numba early failed", exc_info=True)
 
 
 def start_early(
