@@ -25,9 +25,10 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from gateway.settings import GatewaySettings
+if TYPE_CHECKING:  # a child never loads the settings (pydantic: 0.2-0.3 s of each child)
+    from gateway.settings import GatewaySettings
 
 __all__ = [
     "GROUPS",
