@@ -217,14 +217,25 @@ def fill_cold_cache(
     The groups start in :data:`GROUPS` order (the costliest first) and the next one starts as
     soon as *any* running child ends, so no core idles while another group waits.
     ``meanwhile()`` runs here once the first children are started (the gateway imports what
-    it needs then, instead of after them), or at once when nothing is cold."""
+    it needs then, instead of after them), or at once when nothing is cold; then
+    :func:`_prepare_numba` (on this thread, the gateway's starter, and not on
+    :func:`start_early`'s: there it held the GIL while the REST server was imported, and a cold
+    start's REST answered 1.5-3 s later)."""
     early = _early.get(id(settings))
     if early is not None and early[0] is settings:  # start_early began this fill: wait for it
         if meanwhile is not None:
             meanwhile()
+        if early[1].is_alive():
+            _prepare_numba()
         early[1].join(timeout_s)
         return list(early[2])
-    return _fill(settings, json.dumps(_job(settings, lever_arm_m)), timeout_s, meanwhile)
+
+    def then_prepare() -> None:
+        if meanwhile is not None:
+            meanwhile()
+        _prepare_numba()
+
+    return _fill(settings, json.dumps(_job(settings, lever_arm_m)), timeout_s, then_prepare)
 
 
 def _fill(
@@ -263,7 +274,6 @@ def _run_children(
     """Run one child per cold group, ``parallel`` at a time, until all ended or ``stopped``."""
     waiting = list(cold)
     running = 0
-    prepared = False
     ended: queue.Queue[tuple[str, subprocess.Popen[bytes], bytes | None]] = queue.Queue()
     while (waiting and not stopped.is_set()) or running:
         while waiting and running < parallel and not stopped.is_set():
@@ -283,9 +293,6 @@ def _run_children(
         if meanwhile is not None:
             meanwhile()
             meanwhile = None
-        if not prepared:  # once, with the first children compiling
-            prepared = True
-            _prepare_numba()
         left_s = timeout_s - (time.monotonic() - started)
         try:
             group, child, err = ended.get(timeout=max(1.0, left_s))
