@@ -25,9 +25,10 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from gateway.settings import GatewaySettings
+if TYPE_CHECKING:  # a child never loads the settings (pydantic: 0.2-0.3 s of each child)
+    from gateway.settings import GatewaySettings
 
 __all__ = [
     "GROUPS",
@@ -216,14 +217,25 @@ def fill_cold_cache(
     The groups start in :data:`GROUPS` order (the costliest first) and the next one starts as
     soon as *any* running child ends, so no core idles while another group waits.
     ``meanwhile()`` runs here once the first children are started (the gateway imports what
-    it needs then, instead of after them), or at once when nothing is cold."""
+    it needs then, instead of after them), or at once when nothing is cold; then
+    :func:`_prepare_numba` (on this thread, the gateway's starter, and not on
+    :func:`start_early`'s: there it held the GIL while the REST server was imported, and a cold
+    start's REST answered 1.5-3 s later)."""
     early = _early.get(id(settings))
     if early is not None and early[0] is settings:  # start_early began this fill: wait for it
         if meanwhile is not None:
             meanwhile()
+        if early[1].is_alive():
+            _prepare_numba()
         early[1].join(timeout_s)
         return list(early[2])
-    return _fill(settings, json.dumps(_job(settings, lever_arm_m)), timeout_s, meanwhile)
+
+    def then_prepare() -> None:
+        if meanwhile is not None:
+            meanwhile()
+        _prepare_numba()
+
+    return _fill(settings, json.dumps(_job(settings, lever_arm_m)), timeout_s, then_prepare)
 
 
 def _fill(
@@ -294,6 +306,22 @@ def _run_children(
         if child.returncode != 0:
             text = (err or b"").decode(errors="replace").strip().splitlines()[-1:] or ["?"]
             log.warning("compiling the %s kernels failed (%s); continuing", group, text[0])
+
+
+def _prepare_numba() -> None:
+    """Set up numba's typing and target contexts in this process now, as the gateway's first
+    kernel (loaded from the cache) would after the children: 0.4-0.5 s of imports and
+    registries (scipy's BLAS among them) off the end of a cold start, done while they
+    compile."""
+    try:
+        from numba.core.compiler_lock import global_compiler_lock
+        from numba.core.registry import cpu_target
+
+        with global_compiler_lock:  # as numba's own dispatch does
+            cpu_target.typing_context.refresh()
+            cpu_target.target_context.refresh()
+    except Exception:  # only an optimisation: the first kernel does it then
+        log.debug("setting up numba early failed", exc_info=True)
 
 
 def start_early(

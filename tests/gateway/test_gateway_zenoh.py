@@ -205,3 +205,16 @@ def test_telemetry_is_built_and_put_only_while_a_subscriber_matches(gateway: Gat
     assert {k: bridge.published[k] for k in keys} == published
     counters = gateway.stats().publishers["zenoh/attitude"]
     assert counters["unmatched"] >= unmatched["attitude"] and counters["published"] > 0
+
+
+def test_the_session_opens_without_waiting_for_peers_it_cannot_scout() -> None:
+    # zenoh.open waits scouting/delay (500 ms by default) for multicast-scouted peers: with
+    # multicast off (the default) none can come, and the wait was a fifth of a warm start
+    from gateway.settings import ZenohSettings
+    from gateway.zenoh_bridge import zenoh_config
+
+    assert zenoh_config(ZenohSettings()).get_json("scouting/delay") == "0"
+    assert zenoh_config(ZenohSettings(multicast_scouting=True)).get_json("scouting/delay") in (
+        "null",
+        "500",
+    )
