@@ -106,8 +106,10 @@ class StabplatEstimator(Estimator):
     accelerometer bias to be learnt; default twice the drift's correlation time, 0: the block's
     rate alone), ``bias_turn_mean_s`` (the turn rate averaged over that time instead; 0, the
     default: off), ``lp_residual_fraction`` and ``lp_rotation_error`` (unset: the σ of the
-    low-pass's residual from the motion; numbers put back the earlier constants), and the
-    tuning-free windows of
+    low-pass's residual from the motion; numbers put back the earlier constants),
+    ``lp_sigma_memory`` (bool, default on: that σ follows the residual through the filter's
+    own gain, so it outlasts the motion as the error does; off: only the current block's), and
+    the tuning-free windows of
     docs/estimator.md (``rest_window_s``, ``adapt_s``, ...).
     """
 
@@ -141,6 +143,10 @@ class StabplatEstimator(Estimator):
         # measurements go (1: one per τ, which left the ship's gyro drift uncorrected for
         # too long: docs/estimator.md)
         self.lp_correlation = float(params.pop("lp_correlation", 0.3))
+        # the σ of the residual the estimate follows is carried through the filter's own gain
+        # per update (on) rather than set from the current block alone (off): the estimate
+        # takes up a residual, and forgets it, at that gain, not when the motion stops
+        self.lp_sigma_memory = bool(params.pop("lp_sigma_memory", True))
         # g-sensitivity: estimated (True) or, by default, Schmidt consider states about the
         # specific force at the start, so σ carries the drift's change as the platform tilts
         # (docs/estimator.md)
@@ -592,9 +598,29 @@ class StabplatEstimator(Estimator):
             resid2, low = self._lowpass_gravity_update(
                 hz, hph, six, self.kf.P, math.sqrt(float(w_turn @ w_turn)), *window)
             use_low = low[2][0] < block[2][0]
-            self._lp_resid2 = resid2 if use_low else 0.0
-            return low if use_low else block
+            used = low if use_low else block
+            self._follow_residual(resid2 if use_low else 0.0, used[1], used[2][0])
+            return used
         return None
+
+    def _follow_residual(self, resid2: float, h: FloatArray, sig2: float) -> None:
+        """The variance (rad² per horizontal axis) of the error the estimate has taken up from
+        the low-pass's residual, ``_lp_resid2``, given this update's residual ``resid2`` (0
+        when the block's own direction is used), its Jacobian ``h (2, NX)`` and noise ``sig2``.
+
+        An update moves the estimate by the fraction ``κ = h P hᵀ / (h P hᵀ + σ²)`` (per axis,
+        P before the update) of its innovation, so an error taken up from a slowly varying
+        residual b follows ``e ← e + κ (b − e)``: its variance is carried the same way. With
+        the low-pass's σ² inflated for its correlation, κ is small (about 0.005 per 50 ms
+        block on BROAD: seconds), and the error left by a fast rotation outlasts the
+        rotation by as long, as the recordings' errors after each motion do (docs/estimator.md).
+        """
+        if not self.lp_sigma_memory:
+            self._lp_resid2 = resid2
+            return
+        hph = 0.5 * float(np.trace(h @ self.kf.P @ h.T))
+        kappa = hph / (hph + sig2)
+        self._lp_resid2 += kappa * (resid2 - self._lp_resid2)
 
     def _zero_rate(self, blocks: Blocks, b: int, blk: _Block) -> _Measurement | None:
         """Zero-rate update at rest (rest detection: :mod:`estimator.filters.rest`)."""

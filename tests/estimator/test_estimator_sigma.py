@@ -58,3 +58,43 @@ def test_sigma_is_not_widened_by_a_fast_translation_the_low_pass_removes() -> No
     assert sig < 0.5
     _, sig_fixed, _ = _translating(1.0, 2.0, lp_residual_fraction=0.006)
     assert sig_fixed > 0.8
+
+
+def _translating_then_resting(**params: bool) -> dict[str, tuple[float, float, float]]:
+    """Per phase, ``(tilt RMS °, σ RMS °, fraction within 2σ)``: the body of
+    :func:`_translating` at 0.5 Hz, 1 m/s² for 80 s, then at rest for 20 s."""
+    n = int(100.0 * RATE_HZ)
+    t = np.arange(n) / RATE_HZ
+    rng = np.random.default_rng(1)
+    moving = t < 80.0
+    a = np.zeros((n, 3))
+    a[:, 0] = np.sin(2.0 * math.pi * 0.5 * t) * moving
+    a[:, 1] = np.cos(2.0 * math.pi * 0.77 * 0.5 * t) * moving
+    acc = a + np.array([0.0, 0.0, G]) + rng.normal(0.0, 0.05, (n, 3))
+    gyro = rng.normal(0.0, math.radians(0.1), (n, 3))
+    est = make_estimator("stabplat", rate_hz=RATE_HZ, earth_rate=False, **params)
+    outs = [est.update(t[i:i + 50], gyro[i:i + 50], acc[i:i + 50]) for i in range(0, n, 50)]
+    q = np.concatenate([o.q for o in outs])
+    sig = np.concatenate([o.tilt_sigma_deg for o in outs])
+    err = np.degrees(tilt_angle(q, np.tile(quat.IDENTITY, (n, 1))))
+    phases = {"moving": (20.0, 80.0), "stopped": (80.0, 90.0), "later": (90.0, 100.0)}
+    out = {}
+    for name, (lo, hi) in phases.items():
+        m = (t >= lo) & (t < hi)
+        out[name] = (float(np.sqrt(np.mean(err[m] ** 2))), float(np.sqrt(np.mean(sig[m] ** 2))),
+                     float(np.mean(err[m] <= 2.0 * sig[m])))
+    return out
+
+
+def test_sigma_of_the_followed_residual_goes_through_the_filters_gain() -> None:
+    """The estimate takes up the low-pass's residual, and forgets it, at the filter's own gain
+    per update; σ carried the same way (``lp_sigma_memory``, the default) covers the motion
+    (1.44° RMS: 1.00 within 2σ) where σ set from each block's residual alone dips under the
+    error (0.89), and still comes down once the body rests."""
+    on = _translating_then_resting()
+    off = _translating_then_resting(lp_sigma_memory=False)
+    assert on["moving"][0] > 0.5  # the low-pass leaves an error to cover
+    assert on["moving"][2] >= 0.95
+    assert off["moving"][2] < 0.95
+    assert on["stopped"][2] >= 0.9
+    assert on["later"][1] < 0.6 * on["moving"][1]
