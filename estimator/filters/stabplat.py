@@ -313,12 +313,12 @@ class StabplatEstimator(Estimator):
         f_ref: FloatArray,
         n_window: int,
         window: float,
-    ) -> tuple[float, _Measurement]:
+    ) -> tuple[float, FloatArray, _Measurement]:
         """The gravity direction of the specific force low-passed in the estimated ENU frame,
         from the window's mean ``f_ref (3,)`` (ENU) of ``n_window`` samples over ``window`` s
         (``hz_block``, ``hph_block``: the block direction's Jacobian and ``H P Hᵀ``); returns
         the variance (rad², per horizontal axis) of what the estimate follows when it is used,
-        and the measurement.
+        its ``H P Hᵀ (2, 2)`` and the measurement.
 
         Two first-order stages of ``gravity_lowpass_s / 2`` each: the linear acceleration of a
         body whose velocity stays bounded averages out over seconds in an inertial frame (VQF's
@@ -390,12 +390,13 @@ class StabplatEstimator(Estimator):
             rel2 = self.lp_rotation_error**2
         resid2 = passed + rel2 * (lp_turn * tau) ** 2
         sig2 = (noise2 + disturbance2) / self.gravity**2
+        hph = hz @ p @ hz.T
         sig2, self._lp_innovation_var = gate_and_adapt(
-            z, hz @ p @ hz.T, sig2, noise2, self.gravity, self._lp_innovation_var,
+            z, hph, sig2, noise2, self.gravity, self._lp_innovation_var,
             min(window / self.adapt_s, 1.0), self.gravity_gate)
         # correlated over the low-pass: one update is worth window / (lp_correlation τ)
         sig2 *= max(self.lp_correlation * tau / window, 1.0)
-        return resid2, (z, hz, [sig2, sig2])
+        return resid2, hph, (z, hz, [sig2, sig2])
 
     def _align(
         self, blocks: Blocks, b: int, q_mid: FloatArray, q_end: FloatArray, six: bool
@@ -595,31 +596,34 @@ class StabplatEstimator(Estimator):
             window = (self._g_sum / max(self._g_n, 1), self._g_n, self._g_dt)
             block = self._gravity_update(hz, hph, six)
             w_turn = blk.w_mean - blk.earth_plat
-            resid2, low = self._lowpass_gravity_update(
+            resid2, hph_low, low = self._lowpass_gravity_update(
                 hz, hph, six, self.kf.P, math.sqrt(float(w_turn @ w_turn)), *window)
             use_low = low[2][0] < block[2][0]
-            used = low if use_low else block
-            self._follow_residual(resid2 if use_low else 0.0, used[1], used[2][0])
-            return used
+            if use_low:
+                self._follow_residual(resid2, hph_low, low[2][0])
+                return low
+            self._follow_residual(0.0, hph, block[2][0])
+            return block
         return None
 
-    def _follow_residual(self, resid2: float, h: FloatArray, sig2: float) -> None:
+    def _follow_residual(self, resid2: float, hph: FloatArray, sig2: float) -> None:
         """The variance (rad² per horizontal axis) of the error the estimate has taken up from
         the low-pass's residual, ``_lp_resid2``, given this update's residual ``resid2`` (0
-        when the block's own direction is used), its Jacobian ``h (2, NX)`` and noise ``sig2``.
+        when the block's own direction is used), its ``H P Hᵀ (2, 2)`` and noise ``sig2`` (rad² per
+        axis).
 
-        An update moves the estimate by the fraction ``κ = h P hᵀ / (h P hᵀ + σ²)`` (per axis,
+        An update moves the estimate by the fraction ``κ = H P Hᵀ / (H P Hᵀ + σ²)`` (per axis,
         P before the update) of its innovation, so an error taken up from a slowly varying
         residual b follows ``e ← e + κ (b − e)``: its variance is carried the same way. With
-        the low-pass's σ² inflated for its correlation, κ is small (about 0.005 per 50 ms
-        block on BROAD: seconds), and the error left by a fast rotation outlasts the
+        the low-pass's σ² inflated for its correlation, κ is small (0.005-0.009 per 50 ms
+        block on BROAD: 5-10 s), and the error left by a fast rotation outlasts the
         rotation by as long, as the recordings' errors after each motion do (docs/estimator.md).
         """
         if not self.lp_sigma_memory:
             self._lp_resid2 = resid2
             return
-        hph = 0.5 * float(np.trace(h @ self.kf.P @ h.T))
-        kappa = hph / (hph + sig2)
+        hph_axis = 0.5 * float(hph[0, 0] + hph[1, 1])
+        kappa = hph_axis / (hph_axis + sig2)
         self._lp_resid2 += kappa * (resid2 - self._lp_resid2)
 
     def _zero_rate(self, blocks: Blocks, b: int, blk: _Block) -> _Measurement | None:
