@@ -385,6 +385,9 @@ class StabplatEstimator(Estimator):
             passed = self.lp_residual_fraction * self._raw_var
         if self.lp_rotation_error is None:
             # the gyros' relative error as the filter knows it: E|δM u|² for a random axis u
+            # (the whole misrotation vector's, added to each horizontal axis: three times
+            # what tilts a vertical vector, and what covers BROAD's slow rotations: see
+            # docs/estimator.md, "Real recordings", before changing it)
             rel2 = float(np.trace(p[GYRO_SCALE, GYRO_SCALE])) / 3.0
         else:
             rel2 = self.lp_rotation_error**2
