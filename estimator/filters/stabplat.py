@@ -108,7 +108,9 @@ class StabplatEstimator(Estimator):
     default: off), ``lp_residual_fraction`` and ``lp_rotation_error`` (unset: the σ of the
     low-pass's residual from the motion; numbers put back the earlier constants),
     ``lp_sigma_memory`` (bool, default on: that σ follows the residual through the filter's
-    own gain, so it outlasts the motion as the error does; off: only the current block's), and
+    own gain, so it outlasts the motion as the error does; off: only the current block's),
+    ``lp_start_level`` (bool, default on: the low-pass starts from the alignment's level;
+    off: from the first block after it, the rule before), and
     the tuning-free windows of
     docs/estimator.md (``rest_window_s``, ``adapt_s``, ...).
     """
@@ -147,6 +149,9 @@ class StabplatEstimator(Estimator):
         # per update (on) rather than set from the current block alone (off): the estimate
         # takes up a residual, and forgets it, at that gain, not when the motion stops
         self.lp_sigma_memory = bool(params.pop("lp_sigma_memory", True))
+        # the low-pass starts from the alignment's level (on) or from the first block after
+        # it (off, the rule before: docs/estimator.md)
+        self.lp_start_level = bool(params.pop("lp_start_level", True))
         # g-sensitivity: estimated (True) or, by default, Schmidt consider states about the
         # specific force at the start, so σ carries the drift's change as the platform tilts
         # (docs/estimator.md)
@@ -341,8 +346,9 @@ class StabplatEstimator(Estimator):
             # a single block is tens of degrees off, and the low-pass would hold that offset
             # for seconds while the filter follows it (vehicle: 0.6° → 4.4° in 4 s)
             start = now.copy()
-            start[0:3] = (0.0, 0.0, self._g_ref)
-            start[-1] = 0.0
+            if self.lp_start_level:
+                start[0:3] = (0.0, 0.0, self._g_ref)
+                start[-1] = 0.0
             self._lp = np.vstack((start, start))
         a = 1.0 - math.exp(-2.0 * window / tau)
         lp = self._lp
