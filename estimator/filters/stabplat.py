@@ -104,9 +104,11 @@ class StabplatEstimator(Estimator):
     (bool, undo the sensors' output filters), ``bias_turn_window_s`` (the window whose net
     angle, with the block's own turn rate, must reach ``bias_excitation_rate`` for the
     accelerometer bias to be learnt; default twice the drift's correlation time, 0: the block's
-    rate alone), ``bias_turn_mean_s`` (the turn rate averaged over that time instead; 0, the
-    default: off), ``lp_residual_fraction`` and ``lp_rotation_error`` (unset: the σ of the
-    low-pass's residual from the motion; numbers put back the earlier constants),
+    rate alone), ``bias_turn_gyro`` (bool, default off: that net angle from the gyros alone,
+    not from the estimated attitude), ``bias_turn_mean_s`` (the turn rate averaged over that
+    time instead; 0, the default: off), ``lp_residual_fraction`` and ``lp_rotation_error``
+    (unset: the σ of the low-pass's residual from the motion; numbers put back the earlier
+    constants),
     ``lp_sigma_memory`` (bool, default on: that σ follows the residual through the filter's
     own gain, so it outlasts the motion as the error does; off: only the current block's),
     ``lp_start_level`` (bool, default on: the low-pass starts from the alignment's level;
@@ -166,6 +168,11 @@ class StabplatEstimator(Estimator):
         # argument, so that a roll period up to it turns by no net angle; 0: each block's own
         # turn rate alone, the rule before the net angle; docs/estimator.md)
         window = params.pop("bias_turn_window_s", None)
+        # that net angle from the gyros alone (on) or, by default, from the estimated attitude,
+        # which also counts the filter's heading corrections as turns (docs/estimator.md,
+        # "Error growth over 15 minutes": on, the closed-loop ship was better on one seed of
+        # three and worse on two, so it stays an option)
+        self.bias_turn_gyro = bool(params.pop("bias_turn_gyro", False))
         self.bias_turn_window_s = (2.0 * self.model.gyro_gm_tau_s if window is None
                                    else float(window))
         # undo the sensors' first-order output filters (docs/estimator.md, "Sensor lag")
@@ -245,7 +252,11 @@ class StabplatEstimator(Estimator):
         self._rest_window = RestWindow(self.rest_window_s, self.filter_rate_hz)
         self._excitation_rate = bias_excitation_rate(m, self.gravity)
         self._turn_mean = np.zeros(3)  # rad/s, the turn rate low-passed over bias_turn_mean_s
-        # the block attitudes (platform → ENU) of the last bias_turn_window_s, a ring
+        # the platform's rotation as its gyros measure it (each block's corrected rate,
+        # Earth rate removed), without the filter's corrections: what turns R a against a
+        # tilt error is the platform's rotation, not a re-estimate of its heading
+        self._turn_q = quat.IDENTITY.copy()
+        # those rotations at the blocks of the last bias_turn_window_s, a ring
         n_turn = max(int(math.ceil(self.bias_turn_window_s * self.filter_rate_hz)), 1) + 1
         self._turn_ring = np.zeros((n_turn, 3, 3))
         self._turn_t = np.full(n_turn, -math.inf)
@@ -541,6 +552,9 @@ class StabplatEstimator(Estimator):
         self._parts = None  # the drift's parts change with the step
         blk = self._predict(blocks, b, q_mid)
         self._t_elapsed += blk.dt
+        if self.bias_turn_gyro:
+            turn = quat.exp_map1((blk.w_mean - blk.earth_plat) * blk.dt)
+            self._turn_q = quat.normalize(quat.multiply1(self._turn_q, turn))
         if self._t_elapsed <= self.align_s:
             self._align(blocks, b, q_mid, q_end, blk.six)
             return
@@ -733,7 +747,8 @@ class StabplatEstimator(Estimator):
         else:
             turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
             if self.bias_turn_window_s > 0.0:
-                turning = min(turning, self._net_turn_rate(blk.r_mid))
+                turning = min(turning, self._net_turn_rate(
+                    quat.to_matrix1(self._turn_q) if self.bias_turn_gyro else blk.r_mid))
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update_jit(
             self.kf.x, self.kf.P, zz, hh, np.array(r_diag), consider)
@@ -741,8 +756,9 @@ class StabplatEstimator(Estimator):
 
     def _net_turn_rate(self, r_mid: FloatArray) -> float:
         """The net angle the platform has turned over the last ``bias_turn_window_s`` (the
-        angle of ``R_now R_thenᵀ``) over the window, rad/s (while it fills, the angle since
-        the first block over the whole window).
+        angle of ``R_now R_thenᵀ``, ``r_mid`` the platform's rotation now: the estimated
+        attitude, or with ``bias_turn_gyro`` as the gyros alone measure it) over the window,
+        rad/s (while it fills, the angle since the first block over the whole window).
 
         ``bias_excitation_rate`` compares how far ``R a`` moves over a correlation time
         with how far the drift moves the tilt in it: what moves ``R a`` is the net rotation

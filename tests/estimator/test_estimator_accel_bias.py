@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from estimator import make_estimator
 from estimator import quaternion as quat
@@ -41,13 +42,15 @@ def test_a_rocking_mast_does_not_teach_an_accelerometer_bias() -> None:
     block's own turn rate (``bias_turn_window_s=0``, the rule before the net angle) the filter
     learns about 0.27 m/s²; with the default (the net angle turned over twice the drift's
     correlation time must also reach that rate) and with the turn rate averaged over 5 s
-    (``bias_turn_mean_s``) it does not invent one. The tilt error stays bounded (the in-phase
+    (``bias_turn_mean_s``) it does not invent one, nor with that net angle from the gyros alone
+    (``bias_turn_gyro``). The tilt error stays bounded (the in-phase
     acceleration still pulls the gravity direction)."""
     rate = 200.0
     t, gyro, f, q = _rocking(150.0, rate, 6.0, 8.0, 8.0)
     learnt = {}
     tilt_rms = {}
     for name, kw in {"block rate": {"bias_turn_window_s": 0.0}, "net angle": {},
+                     "gyro net angle": {"bias_turn_gyro": True},
                      "mean rate": {"bias_turn_window_s": 0.0, "bias_turn_mean_s": 5.0}}.items():
         est = make_estimator("stabplat", rate_hz=rate, earth_rate=False, **kw)
         parts = [est.update(t[i:i + 1000], gyro[i:i + 1000], f[i:i + 1000])
@@ -60,16 +63,19 @@ def test_a_rocking_mast_does_not_teach_an_accelerometer_bias() -> None:
         tilt_rms[name] = float(np.sqrt(np.mean(tilt[t > 100.0] ** 2)))
     assert learnt["block rate"] > 0.1  # m/s²: the prior's σ is 0.035, the truth zero
     assert learnt["net angle"] < 0.02
+    assert learnt["gyro net angle"] < 0.02
     assert learnt["mean rate"] < 0.02
     assert tilt_rms["net angle"] < 1.5
 
 
-def test_a_steady_turn_still_releases_the_accelerometer_bias() -> None:
+@pytest.mark.parametrize("gyro_net_angle", [False, True])
+def test_a_steady_turn_still_releases_the_accelerometer_bias(gyro_net_angle: bool) -> None:
     """The net-angle rule must not hold the bias where a turn does separate it: a platform
     tumbling at 10 °/s about its X axis (horizontal) with 0.08 m/s² of bias on its Y and Z
     accelerometers (2.3 σ of the prior), ideal otherwise. The bias then turns in ENU while
     gravity does not, so the filter learns it and the tilt stays at a hundredth of a degree
-    (with the bias held at zero it would be off by 0.5°)."""
+    (with the bias held at zero it would be off by 0.5°); the net angle from the estimated
+    attitude (the default) or from the gyros alone (``bias_turn_gyro``) alike."""
     rate = 200.0
     n = int(120.0 * rate)
     t = np.arange(1, n + 1) / rate
@@ -78,7 +84,8 @@ def test_a_steady_turn_still_releases_the_accelerometer_bias() -> None:
     q_true = quat.exp_map(np.stack([w * t, np.zeros(n), np.zeros(n)], axis=1))
     bias = np.array([0.0, 0.08, 0.08])
     f = quat.rotate(quat.conjugate(q_true), np.array([0.0, 0.0, G])) + bias
-    est = make_estimator("stabplat", rate_hz=rate, earth_rate=False)
+    est = make_estimator("stabplat", rate_hz=rate, earth_rate=False,
+                         bias_turn_gyro=gyro_net_angle)
     parts = [est.update(t[i:i + 1000], gyro[i:i + 1000], f[i:i + 1000])
              for i in range(0, n, 1000)]
     np.testing.assert_allclose(est.acc_bias, bias, atol=0.01)
