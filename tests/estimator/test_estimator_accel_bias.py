@@ -49,9 +49,11 @@ def test_a_rocking_mast_does_not_teach_an_accelerometer_bias() -> None:
     t, gyro, f, q = _rocking(150.0, rate, 6.0, 8.0, 8.0)
     learnt = {}
     tilt_rms = {}
-    for name, kw in {"block rate": {"bias_turn_window_s": 0.0}, "net angle": {},
-                     "gyro net angle": {"bias_turn_gyro": True},
-                     "mean rate": {"bias_turn_window_s": 0.0, "bias_turn_mean_s": 5.0}}.items():
+    variants: dict[str, dict[str, float | bool]] = {
+        "block rate": {"bias_turn_window_s": 0.0}, "net angle": {},
+        "gyro net angle": {"bias_turn_gyro": True},
+        "mean rate": {"bias_turn_window_s": 0.0, "bias_turn_mean_s": 5.0}}
+    for name, kw in variants.items():
         est = make_estimator("stabplat", rate_hz=rate, earth_rate=False, **kw)
         parts = [est.update(t[i:i + 1000], gyro[i:i + 1000], f[i:i + 1000])
                  for i in range(0, len(t), 1000)]
