@@ -159,6 +159,13 @@ class _Every:
         if first >= self._next - slack and newest < following - slack:
             self._next = following
             return [n - 1]
+        return self._searched(t)
+
+    def _searched(self, t: NDArray[np.float64]) -> list[int]:
+        """The due rows of ``t`` found by search, one period at a time (what the shortcut of
+        :meth:`due_rows` must agree with)."""
+        period = 1.0 / self.hz
+        slack = 0.2 * period
         rows: list[int] = []
         i = int(np.searchsorted(t, self._next - slack))
         while i < len(t):

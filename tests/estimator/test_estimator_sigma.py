@@ -5,6 +5,7 @@ translating back and forth (bounded velocity), made here."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -16,22 +17,32 @@ G = 9.80665
 RATE_HZ = 1000.0 / 3.5
 
 
-def _translating(freq_hz: float, amp: float, **params: float) -> tuple[float, float, float]:
-    """``(tilt RMS °, σ RMS °, fraction within 2σ)`` from 20 s on, over 120 s of a level body
-    accelerating ``amp`` m/s² sin(2π f t) along x and cos(2π 0.77 f t) along y."""
-    n = int(120.0 * RATE_HZ)
-    t = np.arange(n) / RATE_HZ
+def _run(
+    t: np.ndarray, moving: np.ndarray, freq_hz: float, amp: float, params: dict[str, Any]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Tilt error and tilt σ (°, per sample) of a level body accelerating, where ``moving``,
+    ``amp`` m/s² sin(2π f t) along x and cos(2π 0.77 f t) along y (MEMS noise, 50-sample
+    calls, as the gateway feeds the estimator)."""
+    n = len(t)
     rng = np.random.default_rng(1)
     a = np.zeros((n, 3))
-    a[:, 0] = amp * np.sin(2.0 * math.pi * freq_hz * t)
-    a[:, 1] = amp * np.cos(2.0 * math.pi * 0.77 * freq_hz * t)
+    a[:, 0] = amp * np.sin(2.0 * math.pi * freq_hz * t) * moving
+    a[:, 1] = amp * np.cos(2.0 * math.pi * 0.77 * freq_hz * t) * moving
     acc = a + np.array([0.0, 0.0, G]) + rng.normal(0.0, 0.05, (n, 3))
     gyro = rng.normal(0.0, math.radians(0.1), (n, 3))
     est = make_estimator("stabplat", rate_hz=RATE_HZ, earth_rate=False, **params)
     outs = [est.update(t[i:i + 50], gyro[i:i + 50], acc[i:i + 50]) for i in range(0, n, 50)]
     q = np.concatenate([o.q for o in outs])
     sig = np.concatenate([o.tilt_sigma_deg for o in outs])
-    err = np.degrees(tilt_angle(q, np.tile(quat.IDENTITY, (n, 1))))
+    return np.degrees(tilt_angle(q, np.tile(quat.IDENTITY, (n, 1)))), sig
+
+
+def _translating(freq_hz: float, amp: float, **params: float) -> tuple[float, float, float]:
+    """``(tilt RMS °, σ RMS °, fraction within 2σ)`` from 20 s on, over 120 s of a level body
+    accelerating ``amp`` m/s² sin(2π f t) along x and cos(2π 0.77 f t) along y."""
+    n = int(120.0 * RATE_HZ)
+    t = np.arange(n) / RATE_HZ
+    err, sig = _run(t, np.ones(n, dtype=bool), freq_hz, amp, params)
     m = t > 20.0
     return (float(np.sqrt(np.mean(err[m] ** 2))), float(np.sqrt(np.mean(sig[m] ** 2))),
             float(np.mean(err[m] <= 2.0 * sig[m])))
@@ -65,18 +76,7 @@ def _translating_then_resting(**params: bool) -> dict[str, tuple[float, float, f
     :func:`_translating` at 0.5 Hz, 1 m/s² for 80 s, then at rest for 20 s."""
     n = int(100.0 * RATE_HZ)
     t = np.arange(n) / RATE_HZ
-    rng = np.random.default_rng(1)
-    moving = t < 80.0
-    a = np.zeros((n, 3))
-    a[:, 0] = np.sin(2.0 * math.pi * 0.5 * t) * moving
-    a[:, 1] = np.cos(2.0 * math.pi * 0.77 * 0.5 * t) * moving
-    acc = a + np.array([0.0, 0.0, G]) + rng.normal(0.0, 0.05, (n, 3))
-    gyro = rng.normal(0.0, math.radians(0.1), (n, 3))
-    est = make_estimator("stabplat", rate_hz=RATE_HZ, earth_rate=False, **params)
-    outs = [est.update(t[i:i + 50], gyro[i:i + 50], acc[i:i + 50]) for i in range(0, n, 50)]
-    q = np.concatenate([o.q for o in outs])
-    sig = np.concatenate([o.tilt_sigma_deg for o in outs])
-    err = np.degrees(tilt_angle(q, np.tile(quat.IDENTITY, (n, 1))))
+    err, sig = _run(t, t < 80.0, 0.5, 1.0, params)
     phases = {"moving": (20.0, 80.0), "stopped": (80.0, 90.0), "later": (90.0, 100.0)}
     out = {}
     for name, (lo, hi) in phases.items():

@@ -131,21 +131,9 @@ def test_pacing_follows_board_time_and_survives_a_reboot() -> None:
 
 def _due_rows_searched(every: _Every, t: np.ndarray) -> list[int]:  # type: ignore[type-arg]
     """``_Every.due_rows`` by its searches alone (the usual block has a shortcut)."""
-    period = 1.0 / every.hz
-    if float(t[-1]) < every._next - 2.0 * period:
+    if float(t[-1]) < every._next - 2.0 / every.hz:  # the clock went back, as due_rows does
         every._next = float(t[0])
-    slack = 0.2 * period
-    rows: list[int] = []
-    i = int(np.searchsorted(t, every._next - slack))
-    while i < len(t):
-        now = float(t[i])
-        every._next += period
-        if every._next <= now:
-            every._next = now + period
-        last = int(np.searchsorted(t, every._next - slack)) - 1
-        rows.append(last)
-        i = last + 1
-    return rows
+    return every._searched(t)  # noqa: SLF001
 
 
 def test_pacing_of_block_rows_takes_its_shortcut_only_where_the_search_agrees() -> None:
