@@ -743,12 +743,10 @@ class StabplatEstimator(Estimator):
             a = min(blk.dt / self.bias_turn_mean_s, 1.0)
             self._turn_mean += a * (w_turn - self._turn_mean)
             w_turn = self._turn_mean
-            turning = math.sqrt(float(w_turn.dot(w_turn)))
-        else:
-            turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
-            if self.bias_turn_window_s > 0.0:
-                turning = min(turning, self._net_turn_rate(
-                    quat.to_matrix1(self._turn_q) if self.bias_turn_gyro else blk.r_mid))
+        turning = math.sqrt(float(w_turn.dot(w_turn)))  # np.linalg.norm's formula
+        if self.bias_turn_mean_s <= 0.0 and self.bias_turn_window_s > 0.0:
+            turning = min(turning, self._net_turn_rate(
+                quat.to_matrix1(self._turn_q) if self.bias_turn_gyro else blk.r_mid))
         consider = self._consider_always if turning > self._excitation_rate else self._consider_acc
         x, self.kf.P = schmidt_update_jit(
             self.kf.x, self.kf.P, zz, hh, np.array(r_diag), consider)
