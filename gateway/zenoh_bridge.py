@@ -463,28 +463,18 @@ class ZenohBridge:
         (estimator starting or failing). A key no subscriber matches is paced all the same
         but neither built nor put (counted in ``unmatched``); REST builds its views from the
         newest batch when asked."""
-        matched = self.matched
         if batch.estimate is not None:  # an estimated block: its samples went out already
             self._estimated_mono = batch.arrival_mono
             t_board = _last_time(batch)
             attitude = self._attitude_every.due_rows(batch.estimate.t)
-            drift = self._drift_every.due(t_board)
-            servo = self._servo_every.due(t_board)
-            if not matched["attitude"] and attitude:
-                self.unmatched["attitude"] += len(attitude)
+            if not self._wanted("attitude", len(attitude)):
                 attitude = []
-            if drift and not matched["drift"]:
-                self.unmatched["drift"] += 1
-                drift = False
-            if servo and not matched["servo"]:
-                self.unmatched["servo"] += 1
-                servo = False
+            drift = self._wanted("drift", self._drift_every.due(t_board))
+            servo = self._wanted("servo", self._servo_every.due(t_board))
             if attitude or drift or servo:
                 self._put_views(batch, attitude=attitude, drift=drift, servo=servo)
             return
-        if not matched["imu"]:
-            self.unmatched["imu"] += 1
-        elif self._publish().imu:
+        if self._wanted("imu", 1) and self._publish().imu:
             try:
                 self._put_imu(batch)
             except Exception:  # a bug here must not cost the pipeline its batch
@@ -492,11 +482,19 @@ class ZenohBridge:
                 if self.put_errors["imu"] <= 3:
                     log.exception("encoding an imu message failed")
         stale = batch.arrival_mono - self._estimated_mono > ESTIMATES_STALE_S
-        if stale and self._servo_every.due(_last_time(batch)):
-            if matched["servo"]:
-                self._put_views(batch, attitude=[], drift=False, servo=True)
-            else:
-                self.unmatched["servo"] += 1
+        if stale and self._wanted("servo", self._servo_every.due(_last_time(batch))):
+            self._put_views(batch, attitude=[], drift=False, servo=True)
+
+    def _wanted(self, key: str, due: int) -> bool:
+        """Whether the ``due`` messages of ``key`` (a count, or a bool for one) are to be built:
+        some are due and a subscriber matches; with none matching they are counted in
+        ``unmatched`` instead."""
+        if not due:
+            return False
+        if self.matched[key]:
+            return True
+        self.unmatched[key] += int(due)
+        return False
 
     def _put_views(self, batch: Batch, *, attitude: list[int], drift: bool, servo: bool) -> None:
         """Put the attitude of each row in ``attitude``, and servo and drift if due."""
@@ -544,10 +542,8 @@ class ZenohBridge:
         while not self._stop.wait(1.0 / self._publish().health_hz):
             try:
                 for key, view in (("health", self.views.health), ("stats", self.views.stats)):
-                    if self.matched[key]:
+                    if self._wanted(key, 1):
                         self._put_model(key, view())
-                    else:
-                        self.unmatched[key] += 1
             except Exception:
                 log.exception("publishing health failed")
 
